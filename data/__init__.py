@@ -1,0 +1,1 @@
+"""Bundled data: the sample stereo pair (``sample/``)."""

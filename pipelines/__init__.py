@@ -1,0 +1,1 @@
+"""Built-in pipelines (data): ``suturekit run --pipeline NAME`` finds NAME.toml here."""

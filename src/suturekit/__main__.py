@@ -1,0 +1,3 @@
+from suturekit.framework.cli import main
+
+raise SystemExit(main())
