@@ -1,0 +1,277 @@
+"""The plugin contract: one base class per kind, so plugins of a kind are interchangeable.
+
+A plugin is a thin adapter over pure numpy functions. It declares
+
+- ``name``: how a pipeline TOML names it (``plugin = "frangi"``);
+- ``Params``: a frozen pydantic model (``extra="forbid"``), every field with a default, bounds
+  where they make sense and a ``description``;
+- ``__init__(params)``: one-time setup (load a model once);
+- ``run(inputs, ctx) -> dict``: takes the declared ``inputs`` (a dict of values) and returns
+  every declared output.
+
+The kind base classes below fix ``inputs`` and ``outputs`` (names, types, default wiring); a plugin
+only sets ``name``, ``Params`` and implements the kind's method. Per-view kinds run once for each
+camera on the RECTIFIED image; the stereo kind (matcher) receives both views at once.
+
+Plugins never log their outputs (the runner does); extra intermediates go through ``ctx.log``.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from .types import FIELD, IMAGE, MASK, POINT2, POINTS2, SCORED_POINTS2, DataType
+
+KINDS = ("detector", "filter", "solver", "tracer", "matcher")
+
+
+class Params(BaseModel):
+    """Base of every plugin's parameters: frozen, unknown keys rejected."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+@dataclass(frozen=True)
+class Input:
+    """A declared input. ``source`` is the default wiring, ``"<kind>.<output>"`` (the unique stage
+    of that kind in the pipeline) or ``"input.image"`` (the view's rectified image)."""
+
+    type: DataType
+    source: str
+    doc: str
+    optional: bool = False
+
+
+@dataclass(frozen=True)
+class Output:
+    type: DataType
+    doc: str
+
+
+@dataclass
+class StageContext:
+    """What a running stage may use besides its inputs.
+
+    ``view`` is ``"left"`` or ``"right"`` for per-view stages, None for stereo ones;
+    ``rectification`` maps points between original and rectified pixels
+    (`suturekit.framework.stereo.Rectification`); ``rng`` is seeded from the run's seed, the stage
+    and the view, so results are deterministic.
+    """
+
+    stage: str
+    view: str | None
+    rng: np.random.Generator
+    rectification: Any = None
+    image_shape: tuple[int, int] | None = None  # (height, width) of the rectified image
+    _logger: Callable[[str, Any], None] | None = field(default=None, repr=False)
+
+    def log(self, name: str, value: Any) -> None:
+        """Log an extra intermediate under this stage (``<view>/<stage>/<name>``)."""
+        if self._logger is not None:
+            self._logger(name, value)
+
+
+class Plugin(ABC):
+    """Base of all plugins. Subclass a kind base (`Detector`, `Filter`, ...), not this."""
+
+    kind: ClassVar[str]
+    name: ClassVar[str]
+    per_view: ClassVar[bool] = True
+    Params: ClassVar[type[Params]] = Params
+    inputs: ClassVar[Mapping[str, Input]] = {}
+    outputs: ClassVar[Mapping[str, Output]] = {}
+
+    def __init__(self, params: Params | None = None) -> None:
+        self.params = params if params is not None else self.Params()
+
+    @abstractmethod
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        """Compute every declared output from the declared inputs."""
+
+    def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        """After a per-view stage ran on both views: a chance to make them agree.
+
+        ``outputs`` is ``{"left": {...}, "right": {...}}``; return the same shape. The default
+        keeps them as they are.
+        """
+        return outputs
+
+    @classmethod
+    def describe(cls) -> str:
+        doc = (cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+
+# --------------------------------------------------------------------------------------- detector
+class DetectorParams(Params):
+    stereo_row_tolerance_px: float = Field(
+        4.0, gt=0, description="candidates of the two views count as one tip when their rectified rows differ by at most this"
+    )
+
+
+class Detector(Plugin):
+    """Finds the thread's free end (the tip) in one view.
+
+    Implement ``detect(image, ctx) -> (N, 3) array of (x, y, confidence)`` in rectified pixels,
+    best first. The chosen tip is the best candidate, or after both views ran, the pair of
+    candidates that best satisfies the epipolar constraint (same rectified row).
+    """
+
+    kind = "detector"
+    Params = DetectorParams
+    inputs = {"image": Input(IMAGE, "input.image", "the rectified image")}
+    outputs = {
+        "tip": Output(POINT2, "the chosen tip (x, y), rectified pixels"),
+        "candidates": Output(SCORED_POINTS2, "every candidate (x, y, confidence), best first"),
+    }
+
+    @abstractmethod
+    def detect(self, image: np.ndarray, ctx: StageContext) -> np.ndarray:
+        """Return tip candidates (N, 3) as (x, y, confidence), best first; N may be 0."""
+
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        from .errors import ReconstructionError
+
+        candidates = np.asarray(self.detect(inputs["image"], ctx), dtype=np.float64).reshape(-1, 3)
+        if len(candidates) == 0:
+            raise ReconstructionError("no tip candidate found", stage=ctx.stage, view=ctx.view or "")
+        order = np.argsort(-candidates[:, 2], kind="stable")
+        candidates = candidates[order]
+        return {"tip": candidates[0, :2].copy(), "candidates": candidates}
+
+    def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        left, right = outputs["left"]["candidates"], outputs["right"]["candidates"]
+        tol = self.params.stereo_row_tolerance_px  # type: ignore[attr-defined]
+        if abs(left[0, 1] - right[0, 1]) <= tol:
+            return outputs
+        # The best-scoring pair among those on the same rectified row (and with the right point
+        # to the left of the left point: positive disparity).
+        dy = np.abs(left[:, None, 1] - right[None, :, 1])
+        ok = (dy <= tol) & (left[:, None, 0] - right[None, :, 0] > 0)
+        if not ok.any():
+            return outputs
+        score = np.where(ok, left[:, None, 2] * right[None, :, 2], -np.inf)
+        i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+        outputs["left"]["tip"] = left[i, :2].copy()
+        outputs["right"]["tip"] = right[j, :2].copy()
+        return outputs
+
+
+# ----------------------------------------------------------------------------------------- filter
+class FilterParams(Params):
+    """Parameters every filter shares: the mask threshold and the potential (eq. 9-10)."""
+
+    sigmas: tuple[float, ...] = Field((1.0, 2.0, 3.0, 4.0), min_length=1, description="scales σᵢ in pixels (eq. 3-5)")
+    polarity: Literal["dark", "bright", "auto"] = Field("dark", description="dark thread on bright background, the opposite, or decided near the tip")
+    threshold: float = Field(0.05, ge=0, le=1, description="response above this is thread in the binary mask")
+    potential: Literal["boundary", "ridge"] = Field("ridge", description="eq. 10 as printed (boundary, from |∇T|) or from T itself (ridge)")
+    s: float = Field(10.0, gt=0, description="potential gain s (eq. 10)")
+    xi: float = Field(0.1, gt=0, description="potential offset ξ (eq. 10)")
+    w: float = Field(1e-3, ge=0, description="constant cost w added to the potential (eq. 9)")
+
+
+class Filter(Plugin):
+    """Enhances curvilinear structure (Section III) and builds the solver's potential (eq. 9-10).
+
+    Implement ``enhance(gray, polarity) -> (response in [0, 1] float32, best scale float32)``
+    where ``gray`` is float32 in [0, 1] and polarity is "dark" or "bright" (never "auto").
+    """
+
+    kind = "filter"
+    Params = FilterParams
+    inputs = {
+        "image": Input(IMAGE, "input.image", "the rectified image"),
+        "tip": Input(POINT2, "detector.tip", "the tip, for polarity='auto'", optional=True),
+    }
+    outputs = {
+        "response": Output(FIELD, "vesselness T in [0, 1] (eq. 8)"),
+        "mask": Output(MASK, "response > threshold"),
+        "scale": Output(FIELD, "the σ that gave the maximum per pixel"),
+        "potential": Output(FIELD, "the potential P̃ = P + w (eq. 9-10); speed = 1/P̃"),
+    }
+
+    @abstractmethod
+    def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
+        """Return (response in [0, 1], best scale) for a float32 grey image in [0, 1]."""
+
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        from .imageops import auto_polarity, to_gray
+        from .potential import potential_image
+
+        p = self.params
+        gray = to_gray(inputs["image"])
+        polarity = p.polarity  # type: ignore[attr-defined]
+        if polarity == "auto":
+            polarity = auto_polarity(gray, inputs.get("tip"))
+        response, scale = self.enhance(gray, polarity)
+        mask = response > p.threshold  # type: ignore[attr-defined]
+        pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w)  # type: ignore[attr-defined]
+        return {"response": response, "mask": mask, "scale": scale, "potential": pot}
+
+
+# ----------------------------------------------------------------------------------------- solver
+class Solver(Plugin):
+    """Computes the arrival-time map from the tip over the potential (eq. 11-21).
+
+    Implement ``run``: inputs ``potential`` (P̃), ``source`` (x, y) and optionally ``mask`` (for
+    early stopping); output ``time``, inf where the front never arrived.
+    """
+
+    kind = "solver"
+    inputs = {
+        "potential": Input(FIELD, "filter.potential", "the potential P̃; speed = 1/P̃"),
+        "source": Input(POINT2, "detector.tip", "the source pixel (the tip)"),
+        "mask": Input(MASK, "filter.mask", "the thread mask, for early stopping", optional=True),
+    }
+    outputs = {"time": Output(FIELD, "arrival time M (eq. 11), inf where not reached")}
+
+
+# ----------------------------------------------------------------------------------------- tracer
+class Tracer(Plugin):
+    """Traces the thread from the tip to its other end on the arrival map (Section IV-C)."""
+
+    kind = "tracer"
+    inputs = {
+        "time": Input(FIELD, "solver.time", "the arrival-time map"),
+        "response": Input(FIELD, "filter.response", "the filter response"),
+        "mask": Input(MASK, "filter.mask", "the thread mask"),
+        "tip": Input(POINT2, "detector.tip", "the tip"),
+    }
+    outputs = {
+        "centerline": Output(POINTS2, "the sub-pixel centreline, tip to end, rectified pixels"),
+        "end": Output(POINT2, "the refined other end"),
+        "turning_point": Output(POINT2, "where front propagation turned (Fig. 5)"),
+        "contour": Output(POINTS2, "the raw traced pixel path, tip to end"),
+    }
+
+
+# ---------------------------------------------------------------------------------------- matcher
+class Matcher(Plugin):
+    """Pairs centreline points between the rectified views (Section IV-C, Fig. 7).
+
+    ``run`` receives ``inputs["centerline"] = {"left": (N, 2), "right": (M, 2)}`` and returns
+    ``left`` and ``right``: (K, 2) matched rectified points, tip to end, row i of one paired with
+    row i of the other. ``ctx.rectification`` gives the geometry.
+    """
+
+    kind = "matcher"
+    per_view = False
+    inputs = {"centerline": Input(POINTS2, "tracer.centerline", "both views' centrelines")}
+    outputs = {
+        "left": Output(POINTS2, "matched points in the left rectified image"),
+        "right": Output(POINTS2, "matched points in the right rectified image"),
+    }
+
+
+KIND_BASES: dict[str, type[Plugin]] = {
+    "detector": Detector,
+    "filter": Filter,
+    "solver": Solver,
+    "tracer": Tracer,
+    "matcher": Matcher,
+}
