@@ -1,0 +1,225 @@
+"""Running a validated pipeline on a stereo pair.
+
+Stages run in topological order; per-view stages once for each view (left, then right) on the
+rectified images, followed by the plugin's ``reconcile`` over both views; stereo stages once.
+Every stage is timed and every output is type-checked and logged to Rerun by the runner. The
+framework's own steps — rectification before, triangulation and length after — are timed too.
+"""
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .calibration import Calibration
+from .errors import ReconstructionError, SuturekitError
+from .pipeline import Pipeline
+from .plugin import Plugin, StageContext
+from .recording import RunRecording
+
+log = logging.getLogger(__name__)
+
+VIEWS = ("left", "right")
+RESULT_SCHEMA = "suturekit.result/1"
+
+
+class StageError(SuturekitError):
+    """A plugin failed in an unexpected way (a bug, not bad input): exit status 1."""
+
+    exit_status = 1
+
+
+@dataclass
+class RunOutput:
+    """What one run produced: the contract's result, every stage output, the timings."""
+
+    result: dict[str, Any]
+    outputs: dict[tuple[str, str | None], dict[str, Any]] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    rectification: Any = None
+
+
+class Runner:
+    """Instantiates each stage's plugin once; `run` may then be called for many pairs."""
+
+    def __init__(self, pipeline: Pipeline) -> None:
+        self.pipeline = pipeline
+        self.plugins: dict[str, Plugin] = {}
+        for name in pipeline.order:
+            stage = pipeline.stages[name]
+            try:
+                self.plugins[name] = stage.plugin(stage.params)
+            except SuturekitError:
+                raise
+            except Exception as exc:
+                raise StageError(f"stage '{name}' ({stage.plugin.name}): could not start: {type(exc).__name__}: {exc}") from exc
+
+    def run(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        calibration: Calibration,
+        *,
+        recording: RunRecording | None = None,
+        pair_index: int = 0,
+    ) -> RunOutput:
+        from .reconstruct import reconstruct
+        from .stereo import Rectification
+
+        recording = recording or RunRecording(None)
+        pipeline = self.pipeline
+        timings: dict[str, float] = {}
+        t_start = time.perf_counter()
+
+        t0 = time.perf_counter()
+        rect = Rectification.from_calibration(calibration, alpha=pipeline.rectify.alpha)
+        images = {v: rect.rectify_image(img, v) for v, img in zip(VIEWS, (left, right))}
+        timings["rectify"] = time.perf_counter() - t0
+        recording.set_pair(pair_index)
+        if recording.enabled:
+            recording.log_rig(rect)
+            for v in VIEWS:
+                recording.log_image(v, images[v])
+
+        outputs: dict[tuple[str, str | None], dict[str, Any]] = {("input", v): {"image": images[v]} for v in VIEWS}
+        height, width = images["left"].shape[:2]
+        for name in pipeline.order:
+            stage = pipeline.stages[name]
+            plugin = self.plugins[name]
+            t0 = time.perf_counter()
+            if stage.per_view:
+                per_view = {}
+                for vi, view in enumerate(VIEWS):
+                    inputs = {k: (outputs[(w.stage, view)][w.output] if w else None) for k, w in stage.inputs.items()}
+                    ctx = self._context(name, view, vi, rect, (height, width), recording)
+                    per_view[view] = self._call(plugin, stage, inputs, ctx)
+                ctx = self._context(name, None, 2, rect, (height, width), recording)
+                per_view = plugin.reconcile(per_view, ctx)
+                for view in VIEWS:
+                    outputs[(name, view)] = per_view[view]
+            else:
+                inputs = {}
+                for k, w in stage.inputs.items():
+                    if w is None:
+                        inputs[k] = None
+                    elif pipeline.stages[w.stage].per_view if w.stage in pipeline.stages else True:
+                        inputs[k] = {v: outputs[(w.stage, v)][w.output] for v in VIEWS}
+                    else:
+                        inputs[k] = outputs[(w.stage, None)][w.output]
+                ctx = self._context(name, None, 2, rect, (height, width), recording)
+                outputs[(name, None)] = self._call(plugin, stage, inputs, ctx)
+            timings[name] = time.perf_counter() - t0
+            if recording.enabled:
+                for (sname, view), values in outputs.items():
+                    if sname != name:
+                        continue
+                    for oname, out in stage.plugin.outputs.items():
+                        recording.log_output(name, view, oname, out.type, values.get(oname))
+
+        matcher = pipeline.stage_of_kind("matcher")
+        matched = outputs[(matcher.name, None)]
+        t0 = time.perf_counter()
+        points_mm, length_mm = reconstruct(matched["left"], matched["right"], rect, pipeline.reconstruct)
+        timings["reconstruct"] = time.perf_counter() - t0
+        if recording.enabled:
+            keypoints = _keypoints_3d(matched, rect)
+            recording.log_world(points_mm, keypoints)
+        timings["total"] = time.perf_counter() - t_start
+
+        result = self._result(outputs, rect, points_mm, length_mm, timings)
+        return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect)
+
+    # --------------------------------------------------------------------------------- helpers
+    def _context(self, stage: str, view: str | None, view_index: int, rect: Any, shape: tuple[int, int], recording: RunRecording) -> StageContext:
+        seed = [self.pipeline.seed, zlib.crc32(stage.encode()), view_index]
+
+        def logger(name: str, value: Any) -> None:
+            if recording.enabled:
+                _log_extra(recording, stage, view, name, value)
+
+        return StageContext(
+            stage=stage, view=view, rng=np.random.default_rng(seed), rectification=rect, image_shape=shape, _logger=logger
+        )
+
+    @staticmethod
+    def _call(plugin: Plugin, stage: Any, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        where = f"stage '{stage.name}' ({stage.plugin.name}{', ' + ctx.view if ctx.view else ''})"
+        try:
+            produced = plugin.run(inputs, ctx)
+        except ReconstructionError as exc:
+            if not exc.stage:
+                raise ReconstructionError(exc.reason, stage=stage.name, view=ctx.view or "") from exc
+            raise
+        except SuturekitError:
+            raise
+        except Exception as exc:
+            log.debug("%s failed", where, exc_info=True)
+            raise StageError(f"{where} failed: {type(exc).__name__}: {exc}".splitlines()[0]) from exc
+        if not isinstance(produced, dict):
+            raise StageError(f"{where} returned {type(produced).__name__}, not a dict of outputs")
+        for oname, out in stage.plugin.outputs.items():
+            if oname not in produced:
+                raise StageError(f"{where} did not produce its output '{oname}'")
+            problem = out.type.check(produced[oname])
+            if problem:
+                raise StageError(f"{where} output '{oname}' is not a {out.type}: {problem}")
+        return produced
+
+    def _result(self, outputs: dict, rect: Any, points_mm: np.ndarray, length_mm: float, timings: dict[str, float]) -> dict[str, Any]:
+        pipeline = self.pipeline
+        detector = pipeline.stage_of_kind("detector").name
+        tracer = pipeline.stage_of_kind("tracer").name
+        views = {}
+        for view in VIEWS:
+            tip = outputs[(detector, view)]["tip"]
+            trace = outputs[(tracer, view)]
+            views[view] = {
+                "tip_px": _round(rect.to_original(np.asarray(tip, np.float64)[None], view)[0]),
+                "end_px": _round(rect.to_original(np.asarray(trace["end"], np.float64)[None], view)[0]),
+                "centerline_px": _round(rect.to_original(np.asarray(trace["centerline"], np.float64), view)),
+            }
+        return {
+            "schema": RESULT_SCHEMA,
+            "pipeline": pipeline.name,
+            "stages": {n: {"plugin": s.plugin.name, "params": s.params.model_dump(mode="json")} for n, s in pipeline.stages.items()},
+            "length_mm": round(float(length_mm), 4),
+            "points_mm": _round(points_mm, 4),
+            "left": views["left"],
+            "right": views["right"],
+            "timings_s": {k: round(v, 5) for k, v in timings.items()},
+        }
+
+
+def _round(a: np.ndarray, digits: int = 3) -> list:
+    return np.round(np.asarray(a, np.float64), digits).tolist()
+
+
+def _keypoints_3d(matched: dict[str, np.ndarray], rect: Any) -> np.ndarray | None:
+    try:
+        from .reconstruct import triangulate
+
+        return triangulate(matched["left"], matched["right"], rect)
+    except Exception:  # only for display; reconstruct already validated the matches
+        return None
+
+
+def _log_extra(recording: RunRecording, stage: str, view: str | None, name: str, value: Any) -> None:
+    from .types import ALL_TYPES
+
+    arr = np.asarray(value)
+    if arr.dtype == bool and arr.ndim == 2:
+        t = ALL_TYPES["mask"]
+    elif arr.ndim == 2 and arr.shape[-1] == 2 and arr.dtype.kind == "f":
+        t = ALL_TYPES["points2"]
+    elif arr.ndim == 2 and arr.dtype.kind == "f":
+        t = ALL_TYPES["field"]
+    elif arr.shape == (2,):
+        t = ALL_TYPES["point2"]
+        arr = arr.astype(np.float64)
+    else:
+        t = ALL_TYPES["image"]
+    recording.log_output(stage, view, name, t, arr)
