@@ -10,6 +10,7 @@ import importlib
 import logging
 import re
 from collections.abc import Iterable
+from importlib.metadata import entry_points as _entry_points
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -89,13 +90,13 @@ def plugin_manager() -> pluggy.PluginManager:
 
 
 def build_registry(
-    *, builtins: Iterable[str] = BUILTIN_PLUGINS, entry_points: bool = True, extra: Iterable[object] = ()
+    *, builtins: Iterable[str] | None = None, entry_points: bool = True, extra: Iterable[object] = ()
 ) -> Registry:
     """Collect plugins: built-in modules, the ``suturekit`` entry points, then ``extra`` objects
     (modules or classes with a ``suturekit_register_plugins`` hook implementation, for tests and
     for registering plugins from your own code)."""
     pm = plugin_manager()
-    for module_name in builtins:
+    for module_name in BUILTIN_PLUGINS if builtins is None else builtins:
         pm.register(importlib.import_module(module_name), name=module_name)
     registry = Registry()
     if entry_points:
@@ -110,9 +111,7 @@ def build_registry(
 def _load_entry_points(pm: pluggy.PluginManager, registry: Registry) -> None:
     """Like ``pm.load_setuptools_entrypoints`` but a broken third-party plugin is reported and
     skipped instead of stopping every run."""
-    from importlib.metadata import entry_points
-
-    for ep in entry_points(group=hookspecs.PROJECT):
+    for ep in _entry_points(group=hookspecs.PROJECT):
         if pm.get_plugin(ep.name) or pm.is_blocked(ep.name):
             continue
         try:

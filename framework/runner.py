@@ -124,6 +124,7 @@ class Runner:
         matched = outputs[(matcher.name, None)]
         t0 = time.perf_counter()
         points_mm, length_mm = reconstruct(matched["left"], matched["right"], rect, pipeline.reconstruct)
+        points_mm = np.round(np.asarray(points_mm, np.float64), 4)  # 0.1 µm: what result.json holds
         timings["reconstruct"] = time.perf_counter() - t0
         if recording.enabled:
             keypoints = _keypoints_3d(matched, rect)
@@ -187,7 +188,7 @@ class Runner:
             "pipeline": pipeline.name,
             "stages": {n: {"plugin": s.plugin.name, "params": s.params.model_dump(mode="json")} for n, s in pipeline.stages.items()},
             "length_mm": round(float(length_mm), 4),
-            "points_mm": _round(points_mm, 4),
+            "points_mm": points_mm.tolist(),
             "left": views["left"],
             "right": views["right"],
             "timings_s": {k: round(v, 5) for k, v in timings.items()},
