@@ -76,8 +76,9 @@ def load_calibration(path: str | os.PathLike) -> Calibration:
     try:
         fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
         opened = fs.isOpened()
-    except cv2.error as exc:
-        raise UsageError(f"{path}: not a readable calibration file ({str(exc).strip().splitlines()[-1]})") from None
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser errors surface as either
+        detail = str(exc.__cause__ or exc).strip().splitlines()
+        raise UsageError(f"{path}: not a readable calibration file ({detail[-1] if detail else 'parse error'})") from None
     if not opened:
         raise UsageError(f"{path}: not a readable calibration file")
     try:

@@ -434,7 +434,8 @@ def _wire_inputs(
             elif spec.optional and not providers:
                 wires[iname] = None
             elif not providers:
-                errors.append(f"[{where}] not wired and the pipeline has no {src_kind} stage to take '{src_out}' from")
+                if len(chosen) == len(raw_stages):  # else the provider may be a stage already in error
+                    errors.append(f"[{where}] not wired and the pipeline has no {src_kind} stage to take '{src_out}' from")
                 ok = False
             else:
                 errors.append(

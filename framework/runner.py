@@ -203,7 +203,9 @@ def _keypoints_3d(matched: dict[str, np.ndarray], rect: Any) -> np.ndarray | Non
     try:
         from .reconstruct import triangulate
 
-        return triangulate(matched["left"], matched["right"], rect)
+        left, right = np.asarray(matched["left"]), np.asarray(matched["right"])
+        uvd = np.column_stack([left[:, 0], left[:, 1], left[:, 0] - right[:, 0]])
+        return rect.rectified_to_left_camera(triangulate(uvd, rect))
     except Exception:  # only for display; reconstruct already validated the matches
         return None
 

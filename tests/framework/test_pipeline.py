@@ -71,19 +71,17 @@ def test_type_mismatch(fake_plugins):
     assert err == "[stages.trace.inputs.time] type mismatch: 'mask' of 'invert' is mask, 'time' of 'straight' takes field"
 
 
-def test_cycle_detected(fake_plugins):
+def test_duplicate_required_kind_and_ambiguous_wiring(fake_plugins):
     data = _data()
-    data["stages"]["enhance2"] = {"plugin": "invert", "kind": "filter"}
-    data["stages"]["enhance"]["inputs"] = {"tip": "detect.tip"}
-    data["stages"]["arrival"]["inputs"] = {"potential": "enhance.potential"}
-    data["stages"]["trace"]["inputs"] = {"response": "enhance.response", "mask": "enhance.mask"}
-    # detect's image from a stage that depends on detect: a cycle
-    data["stages"]["detect"]["inputs"] = {"image": "input.image"}
-    data["stages"]["enhance2"]["inputs"] = {"tip": "detect.tip"}
-    assert validate_pipeline(data, registry=fake_plugins)  # still fine
     data["stages"]["detect2"] = {"plugin": "fixed-tip"}
+    data["stages"]["enhance2"] = {"plugin": "invert"}
     errs = _errors(data, fake_plugins)
-    assert any("2 detector stages (detect, detect2)" in e for e in errs)
+    assert "[stages] 2 detector stages (detect, detect2): the result needs exactly one" in errs
+    assert any(
+        e.startswith("[stages.arrival.inputs.potential] not wired and several filter stages could give 'potential' (enhance, enhance2)")
+        and 'potential = "enhance.potential"' in e
+        for e in errs
+    )
 
 
 def test_real_cycle(fake_plugins):

@@ -1,0 +1,89 @@
+"""Running a pipeline over a folder of scenes and scoring it (``suturekit eval``, ablations).
+
+A scene folder holds left.png, right.png, stereo.yml and truth.json (the contract). Each scene is
+run, scored with `suturekit.framework.scoring.score`, and the rows summarised per scenario and
+overall; a scene that fails is a row with its error (and counts as a failure), never a crash.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .errors import ReconstructionError, SuturekitError, UsageError
+from .io import load_stereo, read_json
+from .pipeline import Pipeline
+
+
+def find_scenes(data: str | os.PathLike) -> list[Path]:
+    """Scene folders under ``data`` (itself a scene, or a folder of scenes), sorted by name."""
+    root = Path(data)
+    if not root.is_dir():
+        raise UsageError(f"{root}: no such scene folder")
+    if (root / "truth.json").is_file():
+        return [root]
+    scenes = sorted(p.parent for p in root.glob("*/truth.json"))
+    if not scenes:
+        raise UsageError(f"{root}: no scenes (folders with left.png, right.png, stereo.yml, truth.json)")
+    return scenes
+
+
+def scene_paths(scene: Path) -> dict[str, Path]:
+    return {"left": scene / "left.png", "right": scene / "right.png", "calib": scene / "stereo.yml", "truth": scene / "truth.json"}
+
+
+def run_scene(
+    scene: Path,
+    make_pipeline: Callable[[dict[str, Any]], Pipeline],
+    *,
+    runner_cache: dict[str, Any] | None = None,
+    score_seed: int = 0,
+) -> dict[str, Any]:
+    """Run and score one scene. ``make_pipeline(truth)`` gives the pipeline (oracle tips use the
+    truth). Runners are reused across scenes through ``runner_cache`` (keyed by config digest), so
+    models load once."""
+    from .runner import Runner
+    from .scoring import failure_row, score
+
+    paths = scene_paths(scene)
+    truth = read_json(paths["truth"], "truth.json")
+    row: dict[str, Any] = {"scene": scene.name, "scenario": truth.get("scenario", "unknown")}
+    t0 = time.perf_counter()
+    try:
+        pipeline = make_pipeline(truth)
+        left, right, calib = load_stereo(paths["left"], paths["right"], paths["calib"])
+        cache = runner_cache if runner_cache is not None else {}
+        runner = cache.get(pipeline.digest())
+        if runner is None:
+            runner = cache[pipeline.digest()] = Runner(pipeline)
+        output = runner.run(left, right, calib)
+    except (ReconstructionError, SuturekitError) as exc:
+        row.update(failure_row(truth, error=str(exc), exit_status=exc.exit_status))
+        row["time_s"] = time.perf_counter() - t0
+        return row
+    row.update(score(output.result, truth, rng_seed=score_seed))
+    row["exit_status"] = 0
+    row["time_s"] = time.perf_counter() - t0
+    row["timings_s"] = output.result["timings_s"]
+    return row
+
+
+def evaluate(
+    scenes: Sequence[Path],
+    make_pipeline: Callable[[dict[str, Any]], Pipeline],
+    *,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Every scene, in order; a tqdm bar when ``progress`` and more than one scene."""
+    cache: dict[str, Any] = {}
+    rows = []
+    iterator: Any = scenes
+    if progress and len(scenes) > 1:
+        from tqdm import tqdm
+
+        iterator = tqdm(scenes, desc="eval", unit="pair")
+    for scene in iterator:
+        rows.append(run_scene(scene, make_pipeline, runner_cache=cache))
+    return rows
