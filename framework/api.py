@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import json
 import os
 import uuid
 from collections.abc import Mapping, Sequence
@@ -68,6 +69,11 @@ def _with_manual_tips(data: dict[str, Any], tips: Mapping[str, Sequence[float]])
     return {**data, "stages": stages}
 
 
+def _manual_without_points(pipeline: Pipeline) -> bool:
+    stage = pipeline.stage_of_kind("detector")
+    return stage.plugin.name == "manual" and (stage.params.left is None or stage.params.right is None)  # type: ignore[attr-defined]
+
+
 def run_pipeline(
     pipeline: str | os.PathLike | Pipeline = "paper",
     left: str | os.PathLike | None = None,
@@ -85,13 +91,20 @@ def run_pipeline(
     ``out/run.rrd``. Raises `UsageError` for bad input (nothing computed) and
     `ReconstructionError` when no thread could be reconstructed (no result.json).
     """
-    if (left, right, calib) == (None, None, None):
+    on_sample = (left, right, calib) == (None, None, None)
+    if on_sample:
         sample = sample_pair()
         left, right, calib = sample["left"], sample["right"], sample["calib"]
     elif None in (left, right, calib):
         raise UsageError("--left, --right and --calib go together (or none of them, for the bundled sample)")
     if not isinstance(pipeline, Pipeline):
-        pipeline = prepare_pipeline(pipeline, overrides=overrides, tips=tips)
+        spec = pipeline
+        pipeline = prepare_pipeline(spec, overrides=overrides, tips=tips)
+        if on_sample and not tips and _manual_without_points(pipeline):
+            # the sample ships its labelled tips (as a user's clicks would be)
+            truth = json.loads(sample["truth"].read_text())
+            tips = {v: truth[v]["tip_px"] for v in ("left", "right")}
+            pipeline = prepare_pipeline(spec, overrides=overrides, tips=tips)
     left_img, right_img, calibration = load_stereo(left, right, calib)  # type: ignore[arg-type]
     runner = Runner(pipeline)
 
