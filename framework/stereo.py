@@ -1,0 +1,232 @@
+"""Stereo rectification: the geometry every stereo stage shares (Section IV-C).
+
+The paper matches key points "well aligned in the rectified stereo-camera" (same image row in both
+views) and triangulates them with eq. 23. `Rectification` holds that rectified geometry, computed
+from a contract calibration with ``cv2.stereoRectify``:
+
+- rectified images (``rectify_image``) for the per-view stages,
+- point maps between original (distorted) and rectified pixels (``to_rect`` / ``to_original``),
+- the rectified projections ``P1, P2`` and ``Q`` (used by `suturekit.framework.reconstruct`),
+- ``rectified_to_left_camera`` to bring triangulated points back to the frame of ``K1``.
+
+Rectified images have the size of the originals. ``alpha`` is ``cv2.stereoRectify``'s free scaling:
+0 zooms in until every rectified pixel is valid (cropping the border of the field of view), 1
+keeps every original pixel in view (with an invalid margin where the views do not overlap).
+The default, `DEFAULT_ALPHA` = 1, keeps the whole field of view, so a thread near the image
+border stays visible after rectification; the invalid margin is filled by replicating the border
+(``BORDER_REPLICATE``), so it never shows black edges that a ridge filter would take for a thread.
+
+Objects are cached (an LRU of a few entries keyed by calibration, image size and alpha), so
+``Rectification.from_calibration`` is cheap to call once per stereo pair.
+"""
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .calibration import Calibration
+from .errors import UsageError
+
+DEFAULT_ALPHA = 1.0
+"""Keep the whole field of view (see the module docstring)."""
+
+VIEWS = ("left", "right")
+
+_CACHE_SIZE = 4
+_cache: OrderedDict[tuple, Rectification] = OrderedDict()
+_cache_lock = threading.Lock()
+
+# The iterative undistortion in cv2.undistortPoints stops after 5 steps by default, which leaves
+# a few hundredths of a pixel near the corners of a strongly distorted image.
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+def _as_points(points: np.ndarray, what: str = "points") -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 1 and pts.shape == (2,):
+        pts = pts.reshape(1, 2)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"{what} must be an (N, 2) array of pixel positions, got shape {pts.shape}")
+    return pts
+
+
+def _check_view(view: str) -> int:
+    if view not in VIEWS:
+        raise ValueError(f"view must be 'left' or 'right', got {view!r}")
+    return VIEWS.index(view)
+
+
+@dataclass(eq=False)
+class Rectification:
+    """The rectified geometry of a calibrated stereo pair (see the module docstring).
+
+    ``R1``/``R2`` rotate the original left/right camera frames into the rectified ones, ``P1``/``P2``
+    are the 3x4 rectified projections (``P2[0, 3] = f * Tx``), ``Q`` the 4x4 disparity-to-depth map,
+    all as ``cv2.stereoRectify`` returns them (with ``CALIB_ZERO_DISPARITY``: both views share the
+    principal point, so disparity is simply ``x_left - x_right``).
+    """
+
+    calibration: Calibration
+    size: tuple[int, int]  # (width, height) of the rectified (and original) images
+    alpha: float
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    valid_roi: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]  # (x, y, w, h) per view
+    _K: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)  # original intrinsics at `size`
+    _maps: dict = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    # ------------------------------------------------------------------------------ construction
+    @classmethod
+    def from_calibration(
+        cls, calib: Calibration, alpha: float = DEFAULT_ALPHA, image_size: tuple[int, int] | None = None
+    ) -> Rectification:
+        """The rectification of ``calib`` (cached).
+
+        ``image_size`` (width, height) defaults to the calibration's. A different size is allowed
+        only for images resized from the calibrated ones (the same aspect ratio): the intrinsics
+        are scaled to it. ``alpha`` in [0, 1] (see the module docstring), or -1 for OpenCV's
+        own choice.
+        """
+        if not (0.0 <= float(alpha) <= 1.0 or float(alpha) == -1.0):
+            raise ValueError(f"alpha must be in [0, 1] or -1, got {alpha}")
+        size = tuple(int(v) for v in (image_size or calib.image_size))
+        key = (calib.key(), size, float(alpha))
+        with _cache_lock:
+            hit = _cache.get(key)
+            if hit is not None:
+                _cache.move_to_end(key)
+                return hit
+        rect = cls._compute(calib, float(alpha), size)
+        with _cache_lock:
+            _cache[key] = rect
+            _cache.move_to_end(key)
+            while len(_cache) > _CACHE_SIZE:
+                _cache.popitem(last=False)
+        return rect
+
+    @classmethod
+    def _compute(cls, calib: Calibration, alpha: float, size: tuple[int, int]) -> Rectification:
+        K1, K2 = _scaled_intrinsics(calib, size)
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+            K1, calib.D1, K2, calib.D2, size, calib.R, calib.T,
+            flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha, newImageSize=size,
+        )
+        if abs(P2[1, 3]) > abs(P2[0, 3]):
+            raise UsageError(
+                "calibration: the cameras are stacked vertically; suturekit needs a side-by-side "
+                "(horizontal baseline) stereo rig"
+            )
+        return cls(
+            calibration=calib, size=size, alpha=alpha,
+            R1=R1, R2=R2, P1=P1, P2=P2, Q=Q,
+            valid_roi=(tuple(int(v) for v in roi1), tuple(int(v) for v in roi2)),
+            _K=(K1, K2),
+        )
+
+    # ---------------------------------------------------------------------------- the geometry
+    @property
+    def focal_px(self) -> float:
+        """The rectified focal length F of eq. 23, pixels (both views share it)."""
+        return float(self.P1[0, 0])
+
+    @property
+    def baseline_mm(self) -> float:
+        """The baseline b of eq. 23, millimetres (the distance between the optical centres)."""
+        return float(abs(self.P2[0, 3]) / self.P2[0, 0])
+
+    def camera_matrix(self, view: str) -> np.ndarray:
+        """The rectified 3x3 camera matrix of ``view`` ("left" or "right")."""
+        P = (self.P1, self.P2)[_check_view(view)]
+        return P[:, :3].copy()
+
+    def _original(self, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        i = _check_view(view)
+        K = self._K[i]
+        D = (self.calibration.D1, self.calibration.D2)[i]
+        R = (self.R1, self.R2)[i]
+        P = (self.P1, self.P2)[i]
+        return K, D, R, P
+
+    # ------------------------------------------------------------------------------ images
+    def maps(self, view: str) -> tuple[np.ndarray, np.ndarray]:
+        """The (map_x, map_y) remap tables of ``view``: rectified pixel -> original pixel."""
+        _check_view(view)
+        with self._lock:
+            if view not in self._maps:
+                K, D, R, P = self._original(view)
+                self._maps[view] = cv2.initUndistortRectifyMap(K, D, R, P, self.size, cv2.CV_32FC1)
+            return self._maps[view]
+
+    def rectify_image(self, image: np.ndarray, view: str) -> np.ndarray:
+        """The rectified image of ``view`` (bilinear; the border replicated, never black)."""
+        h, w = image.shape[:2]
+        if (w, h) != self.size:
+            raise ValueError(f"{view} image is {w}x{h}, the rectification is for {self.size[0]}x{self.size[1]}")
+        map_x, map_y = self.maps(view)
+        return cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    # ------------------------------------------------------------------------------ points
+    def to_rect(self, points: np.ndarray, view: str) -> np.ndarray:
+        """Original (distorted) pixels (N, 2) of ``view`` -> rectified pixels (N, 2)."""
+        pts = _as_points(points)
+        if len(pts) == 0:
+            return pts.copy()
+        K, D, R, P = self._original(view)
+        out = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D, R=R, P=P, criteria=_UNDISTORT_CRITERIA)
+        return out.reshape(-1, 2).astype(np.float64)
+
+    def to_original(self, points: np.ndarray, view: str) -> np.ndarray:
+        """Rectified pixels (N, 2) of ``view`` -> original (distorted) pixels (N, 2).
+
+        The rectified pixel's ray is rotated back into the original camera (``R^T``) and projected
+        with the original intrinsics and distortion.
+        """
+        pts = _as_points(points)
+        if len(pts) == 0:
+            return pts.copy()
+        K, D, R, P = self._original(view)
+        homogeneous = np.column_stack([pts, np.ones(len(pts))])
+        rays_rect = np.linalg.solve(P[:, :3], homogeneous.T)  # 3 x N, in the rectified camera
+        rays = (R.T @ rays_rect).T
+        out, _ = cv2.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+        return out.reshape(-1, 2).astype(np.float64)
+
+    def rectified_to_left_camera(self, points_rect: np.ndarray) -> np.ndarray:
+        """3D points (N, 3) in the rectified left frame -> the ORIGINAL left camera frame (of K1)."""
+        X = np.asarray(points_rect, dtype=np.float64).reshape(-1, 3)
+        return X @ self.R1  # (R1^T X^T)^T
+
+    def left_camera_to_rectified(self, points: np.ndarray) -> np.ndarray:
+        """3D points (N, 3) in the original left camera frame -> the rectified left frame."""
+        X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return X @ self.R1.T
+
+
+def _scaled_intrinsics(calib: Calibration, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """K1, K2 for images of ``size``, resized from the calibration's size."""
+    w0, h0 = calib.image_size
+    w, h = size
+    if (w, h) == (w0, h0):
+        return calib.K1.copy(), calib.K2.copy()
+    sx, sy = w / w0, h / h0
+    if abs(sx - sy) > 0.01 * max(sx, sy):
+        raise UsageError(
+            f"images are {w}x{h} but the calibration is for {w0}x{h0} (a different aspect ratio)"
+        )
+    # Pixel centres: x_new + 0.5 = s * (x_old + 0.5).
+    scale = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    return scale @ calib.K1, scale @ calib.K2
+
+
+def clear_cache() -> None:
+    """Forget every cached rectification (for tests and long-running processes)."""
+    with _cache_lock:
+        _cache.clear()

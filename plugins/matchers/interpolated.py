@@ -1,0 +1,288 @@
+"""The interpolated matcher: sub-pixel row intersections, ordered along the thread.
+
+An improvement on the paper's row matching (Section IV-C, Fig. 7). In a rectified pair a 3D point
+has the same row in both views, so a left centreline point at row y pairs with the point where
+the right centreline crosses row y. Here that crossing is found to sub-pixel precision by
+interpolating between the right samples, not by taking the nearest sample. Three things make it
+robust where plain row matching fails:
+
+1. **Order along the thread.** A row may cross the right centreline several times (an S-shape, a
+   loop). Among all crossings, dynamic programming picks, for the left points in order, the
+   longest chain that also advances along the right centreline (monotone in arc length on both
+   sides) and whose disparity changes continuously along the thread (ties broken by the
+   smallest difference in relative arc position and the smoothest disparity), so each crossing
+   pairs with its counterpart.
+2. **Nearly horizontal stretches.** Where the thread runs along the rows (``|dy/ds|`` below
+   ``horizontal_slope`` in either view) a row meets it at a grazing angle and a tiny row error
+   moves the crossing far along x. Such points are not row matched; their disparity is
+   interpolated along the left arc length from the well-conditioned matches on either side.
+3. **The ends.** The tip and the end pair with each other when their rows agree, which anchors
+   the disparity at the ends of the thread.
+
+Matched right points are returned on the same row as their left points, so eq. 23 applies
+directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field
+from scipy.interpolate import PchipInterpolator
+
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.plugin import Matcher, Params, StageContext
+
+from .polyline import (
+    arc_length,
+    clean_polyline,
+    resample_by_count,
+    resample_by_spacing,
+    row_crossings,
+    vertical_slope,
+)
+
+try:  # the decorator exists once the plugin contract module is in place
+    from suturekit.framework.hookspecs import hookimpl
+except ImportError:  # pragma: no cover
+    def hookimpl(function):  # type: ignore[no-redef]
+        return function
+
+
+@dataclass(frozen=True)
+class MatchedPoints:
+    """Matched rectified points, row i of ``left`` paired with row i of ``right``, tip to end.
+
+    ``interpolated`` marks pairs whose disparity was interpolated along the arc rather than
+    found by a row crossing.
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    interpolated: np.ndarray
+
+
+def _empty() -> MatchedPoints:
+    return MatchedPoints(np.empty((0, 2)), np.empty((0, 2)), np.empty(0, dtype=bool))
+
+
+def _interpolate_disparity(s: np.ndarray, known_s: np.ndarray, known_d: np.ndarray) -> np.ndarray:
+    """Disparity at arc lengths ``s`` from known ones: shape-preserving cubic (PCHIP) inside,
+    which follows a curving disparity profile across a long gap better than straight lines
+    and never overshoots; constant beyond the first and last known values."""
+    if len(known_s) < 3:
+        return np.interp(s, known_s, known_d)
+    inside = PchipInterpolator(known_s, known_d, extrapolate=False)(np.clip(s, known_s[0], known_s[-1]))
+    return inside
+
+
+def _merge_close_crossings(row_idx, x, s, merge_px):
+    """One crossing per (row, place): crossings of one row closer than ``merge_px`` along the
+    arc (a jagged traced centreline crossing its row back and forth) become their mean."""
+    order = np.lexsort((s, row_idx))
+    row_idx, x, s = row_idx[order], x[order], s[order]
+    new_group = np.ones(len(s), dtype=bool)
+    new_group[1:] = (row_idx[1:] != row_idx[:-1]) | (np.diff(s) > merge_px)
+    group = np.cumsum(new_group) - 1
+    count = np.bincount(group)
+    return (
+        row_idx[new_group],
+        np.bincount(group, weights=x) / count,
+        np.bincount(group, weights=s) / count,
+    )
+
+
+def ordered_chain(
+    left_index: np.ndarray,
+    left_arc: np.ndarray,
+    right_arc: np.ndarray,
+    disparity: np.ndarray,
+    cost: np.ndarray,
+    *,
+    max_disparity_step: float,
+    max_disparity_slope: float,
+) -> np.ndarray:
+    """Choose at most one candidate per left point: the chain with the most pairs whose right arc
+    lengths increase strictly with the left index and whose disparity changes smoothly, then the
+    least cost.
+
+    Candidates are given by their left point (``left_index``, non-decreasing, at ``left_arc``
+    along the left centreline), their position ``right_arc`` along the right one, their
+    ``disparity`` and a ``cost`` in [0, 1]. Consecutive pairs of the chain must satisfy
+    ``|d_j - d_i| <= max_disparity_step + max_disparity_slope * (s_j - s_i)`` (left arc): a true
+    thread's disparity is continuous along it, a crossing with another part of the thread is
+    not. The chain's cost adds, per pair, ``cost`` and the disparity change as a fraction of what
+    is allowed. Dynamic programming over the candidates, O(C^2) vectorised. Returns the chosen
+    candidates' indices in order.
+    """
+    n = len(left_index)
+    if n == 0:
+        return np.empty(0, dtype=np.intp)
+    # One more pair outweighs any total cost saving (each pair adds at most 1 + 1).
+    reward = 10.0
+    best = np.empty(n)
+    back = np.full(n, -1, dtype=np.intp)
+    starts = np.flatnonzero(np.concatenate([[True], left_index[1:] != left_index[:-1]]))
+    stops = np.concatenate([starts[1:], [n]])
+    for start, stop in zip(starts, stops):
+        here = slice(start, stop)
+        value = np.zeros(stop - start)  # a chain may start here
+        arg = np.full(stop - start, -1, dtype=np.intp)
+        if start > 0:
+            allowed = max_disparity_step + max_disparity_slope * (left_arc[here, None] - left_arc[None, :start])
+            change = np.abs(disparity[here, None] - disparity[None, :start])
+            feasible = (right_arc[None, :start] < right_arc[here, None]) & (change <= allowed)
+            through = np.where(feasible, best[None, :start] - change / allowed, -np.inf)
+            j = np.argmax(through, axis=1)
+            extend = through[np.arange(stop - start), j] > 0.0
+            value = np.where(extend, through[np.arange(stop - start), j], 0.0)
+            arg = np.where(extend, j, -1)
+        best[here] = value + reward - cost[here]
+        back[here] = arg
+    chain = []
+    c = int(np.argmax(best))
+    while c >= 0:
+        chain.append(c)
+        c = int(back[c])
+    return np.asarray(chain[::-1], dtype=np.intp)
+
+
+def match_interpolated(
+    left: np.ndarray,
+    right: np.ndarray,
+    *,
+    keypoints: int | Literal["all"] = "all",
+    spacing_px: float | None = None,
+    horizontal_slope: float = 0.2,
+    slope_window_px: float = 3.0,
+    merge_px: float = 2.0,
+    max_arc_gap: float = 0.5,
+    max_disparity_step_px: float = 3.0,
+    max_disparity_slope: float = 2.0,
+    anchor_ends: bool = True,
+    end_row_tolerance_px: float = 3.0,
+    max_extrapolation_px: float = 30.0,
+) -> MatchedPoints:
+    """Pair points of two rectified centrelines (tip to end) by sub-pixel row crossings.
+
+    See the module docstring. ``keypoints`` left points evenly spaced along the arc (``"all"``:
+    every left sample), or one every ``spacing_px`` when that is given. Points that are neither
+    row matched nor within reach of an interpolation are left out.
+    """
+    L, R = clean_polyline(left), clean_polyline(right)
+    if len(L) < 2 or len(R) < 2:
+        return _empty()
+    arc_left, arc_right = arc_length(L), arc_length(R)
+    if spacing_px is not None:
+        points, s_left = resample_by_spacing(L, spacing_px)
+    elif keypoints == "all":
+        points, s_left = L, arc_left
+    else:
+        points, s_left = resample_by_count(L, int(keypoints))
+    total_left, total_right = arc_left[-1], arc_right[-1]
+
+    # Candidate crossings of each left point's row with the right centreline.
+    row_idx, x, s_right = row_crossings(R, arc_right, points[:, 1])
+    if len(row_idx):
+        row_idx, x, s_right = _merge_close_crossings(row_idx, x, s_right, merge_px)
+    left_steep = vertical_slope(L, arc_left, s_left, slope_window_px) >= horizontal_slope
+    right_steep = vertical_slope(R, arc_right, s_right, slope_window_px) >= horizontal_slope
+    arc_gap = np.abs(s_right / total_right - s_left[row_idx] / total_left)
+    usable = left_steep[row_idx] & right_steep & (arc_gap <= max_arc_gap)
+    row_idx, x, s_right, arc_gap = row_idx[usable], x[usable], s_right[usable], arc_gap[usable]
+
+    candidate_disparity = points[row_idx, 0] - x
+    chain = ordered_chain(
+        row_idx, s_left[row_idx], s_right, candidate_disparity, arc_gap,
+        max_disparity_step=max_disparity_step_px, max_disparity_slope=max_disparity_slope,
+    )
+    matched = np.zeros(len(points), dtype=bool)
+    disparity = np.full(len(points), np.nan)
+    matched[row_idx[chain]] = True
+    disparity[row_idx[chain]] = candidate_disparity[chain]
+
+    # Known disparities along the left arc: the row matches, plus the ends when they agree.
+    known_s, known_d = list(s_left[matched]), list(disparity[matched])
+    if anchor_ends:
+        for i, j in ((0, 0), (-1, -1)):
+            if not matched[i] and abs(L[i, 1] - R[j, 1]) <= end_row_tolerance_px:
+                known_s.append(s_left[i])
+                known_d.append(L[i, 0] - R[j, 0])
+    if not known_s:
+        return _empty()
+    known_s, first = np.unique(np.asarray(known_s), return_index=True)  # sorted, distinct
+    known_d = np.asarray(known_d)[first]
+
+    reachable = (s_left >= known_s[0] - max_extrapolation_px) & (s_left <= known_s[-1] + max_extrapolation_px)
+    interpolated = ~matched & reachable
+    disparity[interpolated] = _interpolate_disparity(s_left[interpolated], known_s, known_d)
+    keep = matched | interpolated
+    left_out = points[keep]
+    right_out = np.column_stack([left_out[:, 0] - disparity[keep], left_out[:, 1]])
+    return MatchedPoints(left_out, right_out, interpolated[keep])
+
+
+class InterpolatedParams(Params):
+    keypoints: Annotated[int, Field(ge=2)] | Literal["all"] = Field(
+        "all", description="left points to match, evenly spaced along the arc (at least 2), or 'all': every left centreline sample"
+    )
+    spacing_px: float | None = Field(
+        None, gt=0, le=1000, description="if set, one left point every this many pixels along the arc (overrides keypoints)"
+    )
+    horizontal_slope: float = Field(
+        0.2, ge=0, lt=1, description="|dy/ds| below which the thread counts as running along the rows: no row match there, the disparity is interpolated along the arc"
+    )
+    slope_window_px: float = Field(
+        3.0, gt=0, le=50, description="half-length of the chord (pixels of arc) that measures the local slope"
+    )
+    merge_px: float = Field(
+        2.0, ge=0, le=50, description="crossings of one row closer than this along the right arc count as one (jagged centrelines)"
+    )
+    max_arc_gap: float = Field(
+        0.5, gt=0, le=1, description="largest difference in relative arc position (0 tip, 1 end) between a left point and its candidate"
+    )
+    max_disparity_step_px: float = Field(
+        3.0, gt=0, description="consecutive matches may differ in disparity by this much plus max_disparity_slope per pixel of arc between them"
+    )
+    max_disparity_slope: float = Field(
+        2.0, ge=0, description="the largest rate of change of disparity along the left arc (px per px); 2 allows a thread about 80 degrees out of the image plane at b/Z = 0.3"
+    )
+    anchor_ends: bool = Field(True, description="pair the tips and the ends with each other when their rows agree")
+    end_row_tolerance_px: float = Field(
+        3.0, ge=0, description="the ends pair only if their rows differ by at most this"
+    )
+    max_extrapolation_px: float = Field(
+        30.0, ge=0, description="interpolated disparities reach at most this far (arc pixels) beyond the first and last known ones"
+    )
+
+
+class Interpolated(Matcher):
+    """Sub-pixel row crossings, ordered along the thread, with disparity interpolated where the thread runs along the rows."""
+
+    name = "interpolated"
+    Params = InterpolatedParams
+
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        centerline = inputs["centerline"]
+        p = self.params
+        result = match_interpolated(
+            centerline["left"], centerline["right"],
+            keypoints=p.keypoints, spacing_px=p.spacing_px, horizontal_slope=p.horizontal_slope,
+            slope_window_px=p.slope_window_px, merge_px=p.merge_px, max_arc_gap=p.max_arc_gap,
+            max_disparity_step_px=p.max_disparity_step_px, max_disparity_slope=p.max_disparity_slope,
+            anchor_ends=p.anchor_ends, end_row_tolerance_px=p.end_row_tolerance_px,
+            max_extrapolation_px=p.max_extrapolation_px,
+        )
+        if len(result.left) < 2:
+            raise ReconstructionError(
+                f"only {len(result.left)} point pair(s) found between the left and right centrelines (need 2)",
+                stage=ctx.stage,
+            )
+        ctx.log("interpolated", result.left[result.interpolated])
+        return {"left": result.left, "right": result.right}
+
+
+@hookimpl
+def suturekit_register_plugins(register) -> None:
+    register(Interpolated)
