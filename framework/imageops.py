@@ -1,0 +1,89 @@
+"""Small image conversions shared by the stages: grey conversion and thread polarity."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# Polarity near the tip: the thread's pixels are the extreme of a small disc around the tip, the
+# background is the median of a ring around it (wide enough to clear the thread's width).
+TIP_DISC_RADIUS = 4
+TIP_RING_RADII = (10, 20)
+TIP_DISC_PERCENTILES = (10.0, 90.0)
+# Without a tip: a thin thread is a small fraction of the image, a tail of its histogram.
+IMAGE_TAIL_PERCENTILES = (1.0, 99.0)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """The image as float32 HxW grey in [0, 1].
+
+    uint8 is divided by 255, uint16 by 65535, bool becomes 0/1, floats are clipped to [0, 1]
+    (NaN becomes 0). HxWx3 is BGR and HxWx4 BGRA (OpenCV's order, converted by
+    `cv2.cvtColor`), HxWx1 is grey. Other dtypes or shapes raise ValueError.
+    """
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+        raise ValueError(
+            f"expected an HxW, HxWx1, HxWx3 (BGR) or HxWx4 (BGRA) image, got shape {image.shape}"
+        )
+
+    if image.dtype == np.uint8:
+        gray = image.astype(np.float32) * np.float32(1.0 / 255.0)
+    elif image.dtype == np.uint16:
+        gray = image.astype(np.float32) * np.float32(1.0 / 65535.0)
+    elif image.dtype == bool:
+        gray = image.astype(np.float32)
+    elif image.dtype.kind == "f":
+        gray = np.nan_to_num(image.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        np.clip(gray, 0.0, 1.0, out=gray)
+    else:
+        raise ValueError(
+            f"unsupported image dtype {image.dtype} (use uint8, uint16, bool or float)"
+        )
+
+    if gray.ndim == 3:
+        code = cv2.COLOR_BGR2GRAY if gray.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        gray = cv2.cvtColor(np.ascontiguousarray(gray), code)
+    return np.ascontiguousarray(gray, dtype=np.float32)
+
+
+def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
+    """ "dark" if the thread is darker than its background, else "bright".
+
+    With a tip (x, y): the background level is the median of a ring 10-20 px around the tip; the
+    thread is whichever extreme of the disc of radius 4 px around the tip (its 10th or 90th
+    percentile) lies farther from that level. The disc need not be filled by the thread (the tip
+    is its end, and a detector may miss by a pixel or two): a few thread pixels move one
+    extreme. Without a tip: the same rule on the whole image, with its median as the background
+    and its 1st and 99th percentiles as the extremes (a thin thread is one tail of the
+    histogram). Ties go to "dark", the paper's case.
+    """
+    gray = np.asarray(gray, dtype=np.float32)
+    if gray.ndim != 2:
+        raise ValueError(f"expected an HxW grey image, got shape {gray.shape}")
+    if tip is not None:
+        x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+        height, width = gray.shape
+        outer = TIP_RING_RADII[1]
+        x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
+        y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
+        if x0 < x1 and y0 < y1:
+            patch = gray[y0:y1, x0:x1]
+            yy, xx = np.mgrid[y0:y1, x0:x1]
+            dist2 = (xx - x) ** 2 + (yy - y) ** 2
+            disc = patch[dist2 <= TIP_DISC_RADIUS**2]
+            ring = patch[(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+            if disc.size and ring.size:
+                low, high = np.percentile(disc, TIP_DISC_PERCENTILES)
+                return _darker_or_brighter(float(np.median(ring)), float(low), float(high))
+        # A tip off the image: fall back on the whole image.
+    low, median, high = np.percentile(
+        gray, (IMAGE_TAIL_PERCENTILES[0], 50.0, IMAGE_TAIL_PERCENTILES[1])
+    )
+    return _darker_or_brighter(float(median), float(low), float(high))
+
+
+def _darker_or_brighter(background: float, low: float, high: float) -> str:
+    return "dark" if background - low >= high - background else "bright"

@@ -1,0 +1,165 @@
+"""Scale-space Hessian shared by the Hessian-based line filters (paper Section III, eq. 3-6).
+
+The Hessian at scale σ is the image convolved with the second derivatives of the Gaussian
+G(σ) (eq. 3, 5, 6). The 2-D kernels are separable (h_xx = G''(x) G(y), h_xy = G'(x) G'(y),
+h_yy = h_xxᵀ), so each entry is one `cv2.sepFilter2D` pass pair in float32.
+
+Kernel support. The paper filters with a (3σ+1) x (3σ+1) window, a half-width of 1.5σ + 0.5;
+that cuts G'' inside its lobes (they peak at √3σ), so the result would depend on the window
+more than on σ. Our kernels span [-r, r] with r = ceil(4σ) (`kernel_radius`), where G'' has
+fallen to 0.5 % of its peak; their taps are then corrected so their discrete moments are exact
+(Σ g = 1; Σ g' = 0 and Σ x g'(x) = 1; Σ g'' = 0 and Σ x² g''(x) / 2 = 1): a constant image has
+exactly zero Hessian and a quadratic one its exact second derivative, whatever the truncation.
+See `gaussian_kernels` for how the taps are sampled.
+
+Borders are mirrored (``cv2.BORDER_REFLECT``, ``dcba|abcd``), like scikit-image's default
+``mode="reflect"``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from typing import Annotated
+
+import cv2
+import numpy as np
+from pydantic import Field
+from suturekit.framework.plugin import FilterParams
+
+POLARITIES = ("dark", "bright")
+STRIP_ROWS = 64  # rows per strip of per-pixel arithmetic: 64 x 1920 float32 = 0.5 MB
+
+
+class HessianFilterParams(FilterParams):
+    """Shared parameters of the Hessian filters: the base ones, with every scale positive."""
+
+    sigmas: tuple[Annotated[float, Field(gt=0)], ...] = Field(
+        (1.0, 2.0, 3.0, 4.0), min_length=1, description="scales σᵢ in pixels (eq. 3-5), each > 0"
+    )
+
+
+def kernel_radius(sigma: float) -> int:
+    """Half-width of the sampled Gaussian kernels at scale ``sigma``: ceil(4σ), at least 1."""
+    return max(1, math.ceil(4.0 * sigma))
+
+
+def _sampled_gaussian(sigma: float, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled G(σ) and its derivative on [-radius, radius] (correlation taps), float64."""
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    g /= g.sum()
+    return g, x * g / (sigma * sigma)  # correlation taps of d/dx are +x-weighted
+
+
+def _fix_moments(x: np.ndarray, g: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> None:
+    """Make the truncated taps exact on polynomials up to degree 2, in place."""
+    g /= g.sum()  # Σ g = 1: a constant stays itself
+    d1 /= np.sum(x * d1)  # Σ x d1 = 1 (slope of f = x); Σ d1 = 0 by antisymmetry
+    d2 -= g * d2.sum()  # Σ d2 = 0: a constant has no curvature
+    d2 /= 0.5 * np.sum(x * x * d2)  # Σ x² d2 / 2 = 1 (curvature of f = x²/2)
+
+
+def gaussian_kernels(sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """1-D correlation kernels (g, g', g'') of G(σ) (eq. 3, 6), float32, on [-r, r], r = ceil(4σ).
+
+    Each is the convolution of two sampled kernels at σ/√2 (the Gaussian semigroup:
+    G(σ) = G(σ/√2) ∗ G(σ/√2)), so g'' = g'(σ/√2) ∗ g'(σ/√2). Unlike G'' sampled directly, which
+    at σ ≈ 1 doubles its response at the Nyquist frequency through aliasing (amplifying pixel
+    noise), this kernel has no response there. It is also the discretisation scikit-image uses.
+    """
+    radius = kernel_radius(sigma)
+    half_sigma = sigma / math.sqrt(2.0)
+    g_half, d_half = _sampled_gaussian(half_sigma, radius)
+    g = np.convolve(g_half, g_half)[radius:-radius]
+    d1 = np.convolve(d_half, g_half)[radius:-radius]
+    d2 = np.convolve(d_half, d_half)[radius:-radius]
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    _fix_moments(x, g, d1, d2)
+    # Exact (anti)symmetry lets OpenCV fold the taps (and keeps x and y treated alike).
+    g = 0.5 * (g + g[::-1])
+    d1 = 0.5 * (d1 - d1[::-1])
+    d2 = 0.5 * (d2 + d2[::-1])
+    return g.astype(np.float32), d1.astype(np.float32), d2.astype(np.float32)
+
+
+def hessian(
+    gray: np.ndarray, sigma: float, out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unnormalised Hessian entries (I_xx, I_xy, I_yy) of a float32 image at scale σ (eq. 4-5).
+
+    Multiply by σ^γ for Lindeberg's γ-normalised derivatives (eq. 5); the filters fold that
+    factor into their constants instead of scaling three arrays. ``out`` reuses three float32
+    arrays of the image's shape.
+    """
+    g, d1, d2 = gaussian_kernels(sigma)
+    if out is None:
+        out = (np.empty_like(gray), np.empty_like(gray), np.empty_like(gray))
+    i_xx, i_xy, i_yy = out
+    border = cv2.BORDER_REFLECT
+    cv2.sepFilter2D(gray, cv2.CV_32F, d2, g, dst=i_xx, borderType=border)
+    cv2.sepFilter2D(gray, cv2.CV_32F, d1, d1, dst=i_xy, borderType=border)
+    cv2.sepFilter2D(gray, cv2.CV_32F, g, d2, dst=i_yy, borderType=border)
+    return i_xx, i_xy, i_yy
+
+
+def eigen_terms(
+    i_xx: np.ndarray, i_xy: np.ndarray, i_yy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, radius) of the Hessian's eigenvalues, in closed form.
+
+    The eigenvalues are mean ± radius with mean = (I_xx + I_yy) / 2 and
+    radius = sqrt(((I_xx - I_yy) / 2)² + I_xy²) ≥ 0. Ordered by magnitude (|λ1| ≤ |λ2|),
+    λ2 = mean + sign(mean)·radius and λ1 = mean - sign(mean)·radius, so λ2 has the sign of the
+    mean; and λ1² + λ2² = 2 (mean² + radius²).
+    """
+    mean = (i_xx + i_yy) * np.float32(0.5)
+    half_diff = (i_xx - i_yy) * np.float32(0.5)
+    radius = np.sqrt(half_diff * half_diff + i_xy * i_xy)
+    return mean, radius
+
+
+def check_sigmas(sigmas: Iterable[float]) -> tuple[float, ...]:
+    """The scales as a tuple of positive floats; ValueError if empty or not all positive."""
+    values = tuple(float(s) for s in sigmas)
+    if not values:
+        raise ValueError("sigmas must name at least one scale")
+    if not all(math.isfinite(s) and s > 0 for s in values):
+        raise ValueError(f"every sigma must be a positive number, got {values}")
+    return values
+
+
+def check_polarity(polarity: str) -> str:
+    if polarity not in POLARITIES:
+        raise ValueError(f"polarity must be 'dark' or 'bright', got {polarity!r}")
+    return polarity
+
+
+def multiscale_max(
+    gray: np.ndarray,
+    sigmas: tuple[float, ...],
+    response_at_scale: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 8: the per-pixel maximum over scales of ``response_at_scale(mean, radius, sigma)``,
+    and the σ that gave it (0 where the response is 0 at every scale; ties go to the smaller σ).
+
+    ``gray`` is float32 HxW. The per-pixel arithmetic runs on strips of rows small enough to stay
+    in the CPU cache, which is what makes the closed-form eigenvalues cheap.
+    """
+    gray = np.ascontiguousarray(gray, dtype=np.float32)
+    best = np.zeros(gray.shape, np.float32)
+    best_scale = np.zeros(gray.shape, np.float32)
+    entries = (np.empty_like(gray), np.empty_like(gray), np.empty_like(gray))
+    for sigma in sigmas:
+        i_xx, i_xy, i_yy = hessian(gray, sigma, out=entries)
+        sigma_strip = np.full((STRIP_ROWS, gray.shape[1]), sigma, np.float32)
+        for top in range(0, gray.shape[0], STRIP_ROWS):
+            rows = slice(top, top + STRIP_ROWS)
+            mean, radius = eigen_terms(i_xx[rows], i_xy[rows], i_yy[rows])
+            value = response_at_scale(mean, radius, sigma)
+            better = (value > best[rows]).view(np.uint8)
+            # Masked copies into the strips, in place (cv2.copyTo is several times faster
+            # than np.copyto with where=).
+            cv2.copyTo(value, better, best[rows])
+            cv2.copyTo(sigma_strip[: len(value)], better, best_scale[rows])
+    return best, best_scale

@@ -1,0 +1,150 @@
+"""Frangi's vesselness filter, as the paper uses it (Section III, eq. 2-8).
+
+The pure function `frangi` works on a numpy image; the `Frangi` plugin adapts it to the filter
+contract of `suturekit.framework.plugin.Filter`.
+
+Definition (per scale σ, eq. 5-7; then the maximum over scales, eq. 8). With the Hessian H(σ)
+of the image, scaled by σ^γ (eq. 5), and its eigenvalues ordered |λ1| ≤ |λ2|:
+
+    T(σ) = 0                                              if λ2 ≤ 0
+         = exp(-R_b² / (2β²)) · (1 - exp(-S² / (2C²)))    otherwise,
+    R_b = λ1 / λ2,  S = sqrt(λ1² + λ2²).
+
+The printed eq. 7 writes S = sqrt(λ1 + λ2); Frangi's definition [33], which we follow, has the
+squares (the Frobenius norm of H). A dark thread on a brighter background curves the intensity
+upwards across it, so its λ2 is positive; "bright" polarity negates the image, so it keeps
+pixels with λ2 > 0 of the negated image. (The paper writes λ2 < 0 for the zero case; at λ2 = 0,
+a flat image, R_b is undefined and we give 0.)
+
+Range. Both factors lie in [0, 1], so T does too, without normalising by the image's maximum
+(which would make a fixed mask threshold mean different things on different images).
+
+Units of C. Intensities are measured in 8-bit grey levels (0-255) whatever the input's dtype
+(uint16 and float images are rescaled), so the paper's constants (β = 0.5, C = 15, γ = 2, the
+defaults of Kroon's widely used implementation on 0-255 images) keep their meaning.
+
+Relation to scikit-image 0.26. ``skimage.filters.frangi(image, sigmas, beta=β, gamma=C,
+black_ridges=polarity == "dark")`` computes the same eq. 7 in 2-D (its ``alpha`` only acts in
+3-D) but without scale normalisation, on the image's own intensity units, and with ``gamma=None``
+meaning C = half the largest S at the first scale. Hence, for an image ``img8`` in 0-255,
+``frangi(img8, sigmas, beta, c, gamma=0)`` ≈ ``skimage.filters.frangi(img8, sigmas, beta=beta,
+gamma=c)``; and at one scale σ, our γ-normalised filter equals skimage's with
+``gamma = c / σ**γ`` (R_b does not depend on the scaling, S grows by σ^γ). Its Hessian uses the
+same Gaussian derivatives, discretised differently (see `_hessian`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from pydantic import Field
+from suturekit.framework.hookspecs import hookimpl
+from suturekit.framework.imageops import to_gray
+from suturekit.framework.plugin import Filter
+
+from ._hessian import HessianFilterParams, check_polarity, check_sigmas, multiscale_max
+
+GREY_LEVELS = 255.0  # C is expressed in 8-bit grey levels
+TINY = np.float32(1e-30)
+
+
+def frangi(
+    image: np.ndarray,
+    sigmas: Sequence[float] = (1, 2, 3, 4),
+    beta: float = 0.5,
+    c: float = 15.0,
+    gamma: float = 2.0,
+    polarity: str = "dark",
+    return_scale: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Multiscale Frangi vesselness T (eq. 5-8), float32 in [0, 1].
+
+    Parameters
+    ----------
+    image : HxW or HxWxC array, uint8, uint16 or float in [0, 1]; colour (BGR/BGRA) is made grey.
+    sigmas : the scales σᵢ in pixels (eq. 3-5), each > 0.
+    beta : β, the sensitivity to R_b = λ1/λ2, i.e. to blob-like rather than line-like shapes.
+    c : C, the sensitivity to the structure strength S, in 8-bit grey levels.
+    gamma : γ of the σ^γ derivative normalisation (eq. 5), 0 ≤ γ < 3 (the paper: 0 < γ < 3;
+        0 turns normalisation off, as in scikit-image).
+    polarity : "dark" (a dark thread on a brighter background, the paper's case) or "bright".
+    return_scale : also return the σ that gave each pixel's maximum (0 where T is 0 at all scales).
+    """
+    sigmas = check_sigmas(sigmas)
+    polarity = check_polarity(polarity)
+    if not beta > 0:
+        raise ValueError(f"beta must be > 0, got {beta}")
+    if not c > 0:
+        raise ValueError(f"c must be > 0, got {c}")
+    if not 0 <= gamma < 3:
+        raise ValueError(f"gamma must be in [0, 3), got {gamma}")
+
+    gray = to_gray(image)
+    blob_gain = np.float32(-1.0 / (2.0 * beta * beta))
+
+    def response_at_scale(mean: np.ndarray, radius: np.ndarray, sigma: float) -> np.ndarray:
+        # On [0, 1] intensities with unnormalised derivatives, S·255·σ^γ is the paper's S: fold
+        # both factors into C instead of scaling the Hessian. (mean, radius) are fresh strips,
+        # so the arithmetic below reuses them in place.
+        c_eff = c / (GREY_LEVELS * sigma**gamma)
+        structure_gain = np.float32(-1.0 / (c_eff * c_eff))
+        if polarity == "bright":
+            np.negative(mean, out=mean)
+        # Where mean > 0: λ2 = mean + radius > 0 and λ1 = mean - radius, R_b = λ1 / λ2.
+        # (Elsewhere the clamped denominator keeps the ratio finite or ±inf, never NaN, and
+        # the λ2 ≤ 0 pixels are zeroed at the end.)
+        blobness = mean - radius
+        denominator = mean + radius
+        np.maximum(denominator, TINY, out=denominator)
+        with np.errstate(divide="ignore", over="ignore"):
+            blobness /= denominator
+            blobness *= blobness
+            blobness *= blob_gain
+        np.exp(blobness, out=blobness)
+        # 1 - exp(-S²/(2C²)) with S² = λ1² + λ2² = 2 (mean² + radius²).
+        structure = mean * mean
+        radius *= radius
+        structure += radius
+        structure *= structure_gain
+        np.expm1(structure, out=structure)
+        blobness *= structure
+        np.negative(blobness, out=blobness)
+        blobness *= mean > 0  # λ2 ≤ 0: not a thread of this polarity
+        return blobness
+
+    response, scale = multiscale_max(gray, sigmas, response_at_scale)
+    np.clip(response, 0.0, 1.0, out=response)
+    return (response, scale) if return_scale else response
+
+
+class FrangiParams(HessianFilterParams):
+    beta: float = Field(
+        0.5, gt=0, description="β: sensitivity to R_b = λ1/λ2, blob versus line (eq. 7)"
+    )
+    c: float = Field(
+        15.0,
+        gt=0,
+        description="C: sensitivity to the structure strength S, in 8-bit grey levels (eq. 7)",
+    )
+    gamma: float = Field(
+        2.0, gt=0, lt=3, description="γ of the σ^γ derivative normalisation, 0 < γ < 3 (eq. 5)"
+    )
+
+
+class Frangi(Filter):
+    """Frangi vesselness over several scales (Section III, eq. 2-8), the paper's filter."""
+
+    name = "frangi"
+    Params = FrangiParams
+
+    def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        return frangi(  # type: ignore[return-value]
+            gray, p.sigmas, beta=p.beta, c=p.c, gamma=p.gamma, polarity=polarity, return_scale=True
+        )
+
+
+@hookimpl
+def suturekit_register_plugins(register) -> None:
+    register(Frangi)

@@ -1,0 +1,109 @@
+"""Grey conversion and polarity detection."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from suturekit.framework.imageops import auto_polarity, to_gray
+
+
+def test_uint8_and_uint16_scale_to_unit_range():
+    values = np.array([[0, 1, 128, 255]], np.uint8)
+    np.testing.assert_allclose(to_gray(values), values / 255.0, rtol=1e-6)
+    wide = np.array([[0, 1, 32768, 65535]], np.uint16)
+    np.testing.assert_allclose(to_gray(wide), wide / 65535.0, rtol=1e-6)
+    assert to_gray(values).dtype == np.float32 and to_gray(wide).dtype == np.float32
+
+
+def test_float_is_clipped_and_nan_becomes_zero():
+    values = np.array([[-0.5, 0.25, 1.5, np.nan, np.inf, -np.inf]])
+    np.testing.assert_array_equal(
+        to_gray(values), np.array([[0.0, 0.25, 1.0, 0.0, 1.0, 0.0]], np.float32)
+    )
+
+
+def test_bool_is_zero_or_one():
+    np.testing.assert_array_equal(to_gray(np.array([[True, False]])), [[1.0, 0.0]])
+
+
+def test_bgr_uses_opencv_weights():
+    bgr = np.zeros((2, 3, 3), np.uint8)
+    bgr[0, 0] = (255, 0, 0)  # pure blue in OpenCV's order
+    bgr[0, 1] = (0, 0, 255)  # pure red
+    bgr[1, :] = (10, 200, 90)
+    gray = to_gray(bgr)
+    assert gray.shape == (2, 3)
+    assert gray[0, 0] == pytest.approx(0.114, abs=1e-3) and gray[0, 1] == pytest.approx(
+        0.299, abs=1e-3
+    )
+    np.testing.assert_allclose(gray, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) / 255.0, atol=1 / 255)
+
+
+def test_bgra_ignores_alpha_and_single_channel_is_grey():
+    bgr = np.random.default_rng(0).random((4, 5, 3)).astype(np.float32)
+    bgra = np.dstack([bgr, np.zeros((4, 5), np.float32)])
+    np.testing.assert_allclose(to_gray(bgra), to_gray(bgr), atol=1e-6)
+    single = bgr[:, :, :1]
+    np.testing.assert_array_equal(to_gray(single), bgr[:, :, 0])
+
+
+@pytest.mark.parametrize(
+    "image",
+    [np.zeros((4, 5, 2)), np.zeros((4,)), np.zeros((2, 3, 4, 1)), np.zeros((4, 5), np.int32)],
+)
+def test_rejects_other_shapes_and_dtypes(image):
+    with pytest.raises(ValueError):
+        to_gray(image)
+
+
+def test_result_is_a_new_array():
+    image = np.full((3, 3), 0.5, np.float32)
+    to_gray(image)[0, 0] = 0.0
+    assert image[0, 0] == 0.5
+
+
+def thread_scene(dark: bool, seed: int = 0, shape=(120, 160)) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy textured background with one 5-px thread ending at the returned tip (x, y)."""
+    rng = np.random.default_rng(seed)
+    background = 0.5 + 0.1 * cv2.GaussianBlur(
+        rng.standard_normal(shape).astype(np.float32), (0, 0), 4.0
+    )
+    canvas = np.zeros(shape, np.uint8)
+    tip = np.array([70.0, 60.0])
+    cv2.line(canvas, (20, 100), (70, 60), 255, thickness=5)
+    thread = canvas.astype(np.float32) / 255.0
+    image = (
+        background
+        + (-0.3 if dark else 0.3) * thread
+        + rng.normal(0, 0.02, shape).astype(np.float32)
+    )
+    return np.clip(image, 0, 1), tip
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_polarity_near_the_tip(seed):
+    for dark in (True, False):
+        image, tip = thread_scene(dark, seed)
+        expected = "dark" if dark else "bright"
+        assert auto_polarity(image, tip) == expected
+        # A detector a couple of pixels off still lands on a few thread pixels.
+        assert auto_polarity(image, tip + np.array([2.0, -2.0])) == expected
+
+
+def test_polarity_without_a_tip_uses_the_whole_image():
+    for dark in (True, False):
+        image, _ = thread_scene(dark)
+        assert auto_polarity(image) == ("dark" if dark else "bright")
+        assert auto_polarity(image, None) == ("dark" if dark else "bright")
+
+
+def test_polarity_near_the_border_and_off_the_image():
+    image, _ = thread_scene(dark=False)
+    image = np.ascontiguousarray(image[40:, 50:])  # the tip is now at (20, 20), near the corner
+    assert auto_polarity(image, np.array([20.0, 20.0])) == "bright"
+    assert auto_polarity(image, np.array([-500.0, 900.0])) == "bright"  # falls back on the image
+
+
+def test_polarity_on_a_flat_image_is_the_papers_case():
+    assert auto_polarity(np.full((30, 30), 0.5, np.float32), np.array([15.0, 15.0])) == "dark"

@@ -1,0 +1,121 @@
+"""The filter contract, checked on every filter plugin: shapes, dtypes, range, types of run()."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+from helpers.filter_images import line_image
+from suturekit.framework import types
+from suturekit.framework.plugin import Filter, StageContext
+from suturekit.plugins.filters.frangi import Frangi
+from suturekit.plugins.filters.sato import Sato
+
+# The package re-exports the functions under the modules' names, so reach the modules this way
+# (as the registry does).
+frangi_module = importlib.import_module("suturekit.plugins.filters.frangi")
+sato_module = importlib.import_module("suturekit.plugins.filters.sato")
+FILTERS = [Frangi, Sato]
+
+
+def context() -> StageContext:
+    return StageContext(stage="enhance", view="left", rng=np.random.default_rng(0))
+
+
+def noisy_image(shape=(48, 64), seed=0) -> np.ndarray:
+    return np.random.default_rng(seed).random(shape).astype(np.float32)
+
+
+@pytest.fixture(params=FILTERS, ids=lambda cls: cls.name)
+def plugin(request) -> Filter:
+    return request.param()
+
+
+@pytest.mark.parametrize("shape", [(48, 64), (3, 3), (1, 1), (1, 17), (17, 1)])
+def test_enhance_shape_dtype_range(plugin, shape):
+    gray = noisy_image(shape)
+    for polarity in ("dark", "bright"):
+        response, scale = plugin.enhance(gray, polarity)
+        assert response.shape == scale.shape == shape
+        assert response.dtype == np.float32 and scale.dtype == np.float32
+        assert np.isfinite(response).all() and np.isfinite(scale).all()
+        assert response.min() >= 0.0 and response.max() <= 1.0
+        assert set(np.unique(scale)) <= {0.0, *plugin.params.sigmas}
+
+
+@pytest.mark.parametrize("value", [0.0, 0.5, 1.0])
+def test_constant_image_has_no_response(plugin, value):
+    gray = np.full((20, 30), value, np.float32)
+    response, scale = plugin.enhance(gray, "dark")
+    assert np.isfinite(response).all()
+    assert np.abs(response).max() < 1e-6
+    assert np.isfinite(scale).all()
+
+
+def test_response_marks_the_thread(plugin):
+    image = line_image(4.0, centre=40.0)
+    response, scale = plugin.enhance(image, "dark")
+    on_thread, off_thread = response[32, 40], response[32, 10]
+    assert on_thread > 0.1 and off_thread < 1e-3
+    assert scale[32, 40] == 2.0  # the scale matching a 4 px wide bar (σ = w / 2)
+
+
+@pytest.mark.parametrize(
+    "image",
+    [
+        np.full((32, 48), 128, np.uint8),
+        (noisy_image((32, 48)) * 65535).astype(np.uint16),
+        (noisy_image((32, 48, 3)) * 255).astype(np.uint8),
+        noisy_image((32, 48, 4)),
+        noisy_image((32, 48)).astype(np.float64),
+    ],
+    ids=["uint8", "uint16", "bgr8", "bgra-float", "float64"],
+)
+def test_run_outputs_have_the_declared_types(plugin, image):
+    outputs = plugin.run({"image": image}, context())
+    assert set(outputs) == set(plugin.outputs)
+    for name, output in plugin.outputs.items():
+        assert output.type.check(outputs[name]) is None, name
+    assert outputs["response"].shape == image.shape[:2]
+    assert types.MASK.check(outputs["mask"]) is None
+    np.testing.assert_array_equal(outputs["mask"], outputs["response"] > plugin.params.threshold)
+    potential = outputs["potential"]
+    assert potential.dtype == np.float64 and np.isfinite(potential).all() and (potential > 0).all()
+
+
+def test_run_potential_is_cheapest_on_the_thread(plugin):
+    image = (line_image(4.0, centre=40.0) * 255).astype(np.uint8)
+    potential = plugin.run({"image": image}, context())["potential"]
+    assert potential[32, 40] < potential[32, 10] / 10
+
+
+def test_auto_polarity_finds_the_thread(plugin):
+    cls = type(plugin)
+    auto = cls(cls.Params(polarity="auto"))
+    dark_line = line_image(4.0, centre=40.0)
+    tip = np.array([40.0, 32.0])
+    for image, polarity in ((dark_line, "dark"), (1.0 - dark_line, "bright")):
+        expected = plugin.enhance(image, polarity)[0]
+        for inputs in ({"image": image, "tip": tip}, {"image": image}):
+            np.testing.assert_array_equal(auto.run(inputs, context())["response"], expected)
+
+
+def test_deterministic(plugin):
+    gray = noisy_image()
+    first, second = plugin.enhance(gray, "dark"), plugin.enhance(gray.copy(), "dark")
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
+
+
+@pytest.mark.parametrize("module, cls", [(frangi_module, Frangi), (sato_module, Sato)])
+def test_module_registers_its_plugin(module, cls):
+    registered = []
+    module.suturekit_register_plugins(registered.append)
+    assert registered == [cls]
+
+
+def test_package_reexports_the_pure_functions():
+    from suturekit.plugins import filters
+
+    assert filters.frangi is frangi_module.frangi and filters.sato is sato_module.sato
