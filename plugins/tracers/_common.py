@@ -1,0 +1,159 @@
+"""What both tracers share: the result type, the parameters, the input checks and the last steps
+(path checks, centreline refinement, end placement)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.plugin import Params
+
+from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
+from ._thread import ThreadComponent, local_halfwidth, off_thread_fraction, thread_component
+from ._walk import arrival_slope, pixel_of
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A traced thread in one view (rectified pixels, (x, y)).
+
+    ``centerline``: the sub-pixel centreline, tip → end, (N, 2) float64. ``end``: the refined
+    other end (the centreline's last point). ``turning_point``: where front propagation turned
+    (Fig. 5; the geodesic tracer has none and repeats the end). ``contour``: the raw pixel path,
+    tip → end, (K, 2) float64. ``front``: the front-propagation walk, tip first (empty for the
+    geodesic tracer).
+    """
+
+    centerline: np.ndarray
+    end: np.ndarray
+    turning_point: np.ndarray
+    contour: np.ndarray
+    front: np.ndarray
+
+
+class TracerParams(Params):
+    """Parameters both tracers share."""
+
+    snap_px: int = Field(6, ge=0, le=50, description="the tip may lie this far (px) from the mask; farther, it is on background")
+    bridge_px: int = Field(2, ge=0, le=10, description="gaps in the mask up to about twice this (px) do not split the thread")
+    min_length_px: float = Field(10.0, ge=1, description="a centreline shorter than this (px) is no thread")
+    max_off_thread: float = Field(0.2, ge=0, le=1, description="largest fraction of the traced path allowed off the thread's mask")
+    spacing_px: float = Field(1.0, gt=0, le=20, description="centreline sample spacing (px)")
+    keypoints: int | None = Field(None, ge=2, description="if set, resample the centreline to exactly this many key points (Algorithm 2 line 16)")
+    smoothing_px: float = Field(2.0, ge=0, le=20, description="Gaussian smoothing along the centreline, σ in px")
+    halfwidth_px: float = Field(6.0, gt=0, le=30, description="half-width (px) of the response profile sampled across the thread to find its ridge")
+    max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
+    end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
+
+
+def check_inputs(
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, tip: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
+    """Validate shapes; return the arrays and the tip pixel. Bad shapes are ValueError (a bug in
+    the wiring); a tip the front never left from is a ReconstructionError."""
+    time = np.asarray(time, dtype=np.float64)
+    response = np.asarray(response)
+    mask = np.asarray(mask, dtype=bool)
+    if time.ndim != 2 or response.shape != time.shape or mask.shape != time.shape:
+        raise ValueError(
+            f"time, response and mask must be 2-D maps of one shape, got {time.shape}, {response.shape}, {mask.shape}"
+        )
+    try:
+        tip_px = pixel_of(tip, time.shape)
+    except ValueError as exc:
+        raise ReconstructionError(f"bad tip: {exc}") from None
+    if not np.isfinite(time[tip_px[1], tip_px[0]]):
+        raise ReconstructionError(f"the arrival map was not computed from the tip {tip_px}")
+    return time, response, mask, tip_px
+
+
+def find_thread(mask: np.ndarray, tip_px: tuple[int, int], p: TracerParams) -> ThreadComponent:
+    return thread_component(mask, tip_px, snap_px=p.snap_px, bridge_px=p.bridge_px)
+
+
+def walk_step(thread: ThreadComponent) -> int:
+    """The walk's step radius: just over the thread's half-width near the tip (see `_walk`)."""
+    return int(local_halfwidth(thread.pixels, thread.anchor)) + 1
+
+
+def quick_pixels(
+    time: np.ndarray,
+    pixels: np.ndarray,
+    max_slope: float,
+    *,
+    around: tuple[int, int] | None = None,
+    radius: int = 0,
+) -> np.ndarray:
+    """The subset of ``pixels`` (optionally only within ``radius`` of ``around``) whose arrival
+    slope is at most ``max_slope``: the pixels the front crossed at the thread's pace."""
+    h, w = pixels.shape
+    if around is None:
+        x0, y0, x1, y1 = 0, 0, w, h
+    else:
+        x0, x1 = max(around[0] - radius, 0), min(around[0] + radius + 1, w)
+        y0, y1 = max(around[1] - radius, 0), min(around[1] + radius + 1, h)
+    ys, xs = np.nonzero(pixels[y0:y1, x0:x1])
+    xs, ys = xs + x0, ys + y0
+    out = np.zeros_like(pixels)
+    if len(xs):
+        keep = arrival_slope(time, xs, ys) <= max_slope
+        out[ys[keep], xs[keep]] = True
+    return out
+
+
+def finish(
+    contour: np.ndarray,
+    response: np.ndarray,
+    thread: ThreadComponent,
+    p: TracerParams,
+    *,
+    turning_point: np.ndarray | None = None,
+    front: np.ndarray | None = None,
+) -> Trace:
+    """Check the traced pixel path and turn it into the refined centreline."""
+    if len(contour) < 2 or polyline_length(contour.astype(np.float64)) < p.min_length_px:
+        raise ReconstructionError(f"the traced path is too short ({len(contour)} px, need {p.min_length_px:g})")
+    off = off_thread_fraction(contour, thread.region)
+    if off > p.max_off_thread:
+        raise ReconstructionError(f"the traced path leaves the thread ({off:.0%} of it off the mask)")
+    centerline = refine_centerline(
+        contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px
+    )
+    if p.end_level > 0:
+        centerline = locate_end(centerline, response, level=p.end_level)
+    length = polyline_length(centerline)
+    if length < p.min_length_px:
+        raise ReconstructionError(f"the traced centreline is too short ({length:.1f} px, need {p.min_length_px:g})")
+    if p.keypoints is not None:
+        centerline = resample_polyline(centerline, count=p.keypoints)
+    else:
+        centerline = resample_polyline(centerline, p.spacing_px)
+    end = centerline[-1].copy()
+    return Trace(
+        centerline=centerline,
+        end=end,
+        turning_point=end.copy() if turning_point is None else np.asarray(turning_point, np.float64),
+        contour=contour.astype(np.float64),
+        front=np.zeros((0, 2)) if front is None else front.astype(np.float64),
+    )
+
+
+def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
+    """The plugin adapter: call a pure trace function, turn its failures into stage errors."""
+    try:
+        trace = trace_fn(
+            inputs["time"], inputs["response"], inputs["mask"], inputs["tip"], **params.model_dump()
+        )
+    except ReconstructionError as exc:
+        raise ReconstructionError(exc.reason, stage=ctx.stage, view=ctx.view or "") from None
+    if len(trace.front):
+        ctx.log("front", trace.front)
+    return {
+        "centerline": trace.centerline,
+        "end": trace.end,
+        "turning_point": trace.turning_point,
+        "contour": trace.contour,
+    }

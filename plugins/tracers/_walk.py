@@ -1,0 +1,293 @@
+"""Walks over an arrival-time map: the paper's minimal-increase steps with a frozen set (eq. 22,
+Fig. 4-5) and a plain discrete steepest descent.
+
+Points are integer pixels (x, y), x the column and y the row. Pixels whose arrival time is not
+finite (the front never got there, or early stopping left them out) are never stepped on. The
+loops run over the steps of the path (a few thousand at most), never over the image.
+
+The paper's walk steps to one of the 8 neighbours and then freezes that 3x3 neighbourhood. The
+walks here take a ``step`` radius r: the candidates are the pixels on the square ring at
+(Chebyshev) distance r and the whole (2r+1)² square is frozen after the step, so r = 1 is exactly
+the paper's rule. A thread several pixels wide is a band of nearly equally quick pixels in which
+the 1-pixel walk can step sideways along its own iso-time lines, circle the tip and wall itself
+in; with r just over the band's half-width the ring meets the band only ahead and behind, and
+the walk has to follow the thread.
+"""
+from __future__ import annotations
+
+from bisect import bisect_right, insort
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+# (dx, dy) of the 8 neighbours, and the length of each step (for the steepest descent).
+_OFFSETS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+_STEP_LENGTH = tuple(float(np.hypot(dx, dy)) for dx, dy in _OFFSETS)
+
+
+def pixel_of(point: np.ndarray | tuple[float, float], shape: tuple[int, int]) -> tuple[int, int]:
+    """The integer pixel (x, y) nearest to a sub-pixel point; ValueError if outside the image."""
+    x, y = (float(v) for v in np.asarray(point, dtype=np.float64).reshape(2))
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise ValueError(f"point ({x}, {y}) is not finite")
+    ix, iy = int(np.floor(x + 0.5)), int(np.floor(y + 0.5))
+    h, w = shape
+    if not (0 <= ix < w and 0 <= iy < h):
+        raise ValueError(f"point ({x:.1f}, {y:.1f}) lies outside the {w}x{h} image")
+    return ix, iy
+
+
+@lru_cache(maxsize=32)
+def ring_offsets(radius: int) -> tuple[tuple[int, int], ...]:
+    """(dx, dy) of the square ring at Chebyshev distance ``radius``, going round from +x."""
+    if radius < 1:
+        raise ValueError(f"step radius must be at least 1, got {radius}")
+    ring = [
+        (dx, dy)
+        for dy in range(-radius, radius + 1)
+        for dx in range(-radius, radius + 1)
+        if max(abs(dx), abs(dy)) == radius
+    ]
+    ring.sort(key=lambda d: np.arctan2(d[1], d[0]) % (2 * np.pi))
+    return tuple(ring)
+
+
+def _quickest_on_ring(
+    time: np.ndarray, frozen: np.ndarray, x: int, y: int, ring: tuple[tuple[int, int], ...]
+) -> tuple[float, int, int]:
+    """eq. 22: the non-frozen ring pixel with the smallest arrival time, (inf, -1, -1) if none."""
+    h, w = time.shape
+    best, bx, by = np.inf, -1, -1
+    for dx, dy in ring:
+        nx, ny = x + dx, y + dy
+        if 0 <= nx < w and 0 <= ny < h and not frozen[ny, nx]:
+            t = time[ny, nx]
+            if t < best:  # NaN and inf never win
+                best, bx, by = t, nx, ny
+    return float(best), bx, by
+
+
+def join_pixels(points: np.ndarray) -> np.ndarray:
+    """Join consecutive pixels with straight 8-connected runs, so steps longer than one pixel
+    become a connected pixel path. (N, 2) int → (M, 2) int64."""
+    points = np.asarray(points, dtype=np.int64).reshape(-1, 2)
+    if len(points) < 2:
+        return points.copy()
+    pieces = [points[:1]]
+    for a, b in zip(points[:-1], points[1:]):
+        n = int(np.abs(b - a).max())
+        if n == 0:
+            continue
+        t = np.arange(1, n + 1) / n
+        pieces.append(np.floor(a + t[:, None] * (b - a) + 0.5).astype(np.int64))
+    return np.concatenate(pieces)
+
+
+@dataclass(frozen=True)
+class FrontPropagation:
+    """The result of `front_propagation`.
+
+    ``path``: (N, 2) int64 pixels (x, y) of the walk, the tip first (consecutive points ``step``
+    apart). ``turning_index``: the index in ``path`` of the turning point p_turn. ``reason``: why
+    the walk stopped — ``"turning"`` (the χ criterion of Fig. 5), ``"left-thread"`` (it went more
+    than ``max_off_thread`` steps in a row off the thread mask; the turning point is then the last
+    point on the thread), ``"dead-end"`` (no finite, non-frozen candidate) or ``"max-steps"``.
+    """
+
+    path: np.ndarray
+    turning_index: int
+    reason: str
+
+    @property
+    def turning_point(self) -> np.ndarray:
+        """p_turn as (x, y) float64."""
+        return self.path[self.turning_index].astype(np.float64)
+
+
+def front_propagation(
+    time: np.ndarray,
+    tip: np.ndarray | tuple[float, float],
+    chi: int = 10,
+    *,
+    step: int = 1,
+    thread: np.ndarray | None = None,
+    max_off_thread: int = 8,
+    max_steps: int | None = None,
+) -> FrontPropagation:
+    """Front propagation from the tip with the growing frozen set (Section IV-C, eq. 22, Fig. 4-5).
+
+    From p_{k-1}, the next contour point p_k is the pixel with the smallest arrival time M among the
+    candidates N_{k-1} (the 8 neighbours for ``step`` = 1, else the ring at distance ``step``) that
+    are not in the frozen set F_{k-1} (eq. 22, the minimal-increase principle). After the step
+    p_{k-1}'s neighbourhood (p_k and the remaining candidates, and for ``step`` > 1 the square they
+    enclose) joins the frozen set, so the walk never falls back onto pixels it passed beside (the
+    zig-zag trap of Fig. 4).
+
+    Stop criterion (Fig. 5, Algorithm 2 lines 9-11): when ``chi`` members of the path so far have
+    arrival times strictly larger than the current point's, the walk has gone round the far end
+    and is coming back down; the current point is the turning point p_turn.
+
+    ``thread`` (optional bool mask, e.g. the filter's mask slightly dilated) adds a second stop that
+    the paper's boundary potential does not need but a ridge potential does: a centreline front
+    does not turn round the far end, the walk leaves the thread there and climbs on into the
+    background. After more than ``max_off_thread`` consecutive steps off ``thread`` it stops, and
+    the last point on the thread is the turning point.
+    """
+    time = np.asarray(time)
+    if time.ndim != 2:
+        raise ValueError(f"time must be a 2-D map, got shape {time.shape}")
+    if chi < 1:
+        raise ValueError(f"chi must be at least 1, got {chi}")
+    h, w = time.shape
+    x, y = pixel_of(tip, (h, w))
+    ring = ring_offsets(int(step))
+    if max_steps is None:
+        max_steps = 4 * (h + w) + 1000
+    frozen = np.zeros((h, w), dtype=bool)
+    frozen[y, x] = True
+    xs, ys = [x], [y]
+    sorted_times = [float(time[y, x])]
+    last_on_thread, off_run = 0, 0
+    reason, turning = "max-steps", None
+    for _ in range(max_steps):
+        best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
+        frozen[max(y - step, 0) : y + step + 1, max(x - step, 0) : x + step + 1] = True
+        if bx < 0:
+            reason = "dead-end"
+            break
+        x, y = bx, by
+        xs.append(x)
+        ys.append(y)
+        larger = len(sorted_times) - bisect_right(sorted_times, best)
+        insort(sorted_times, best)
+        if larger >= chi:
+            reason, turning = "turning", len(xs) - 1
+            break
+        if thread is not None:
+            if thread[y, x]:
+                last_on_thread, off_run = len(xs) - 1, 0
+            else:
+                off_run += 1
+                if off_run > max_off_thread:
+                    reason, turning = "left-thread", last_on_thread
+                    break
+    path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
+    if turning is None:
+        turning = last_on_thread if thread is not None else len(path) - 1
+    return FrontPropagation(path=path, turning_index=int(turning), reason=reason)
+
+
+def back_propagation(
+    time: np.ndarray,
+    end: np.ndarray | tuple[float, float],
+    *,
+    step: int = 1,
+    max_steps: int | None = None,
+    fallback: bool = True,
+) -> np.ndarray:
+    """Back propagation from the end down to the tip (Section IV-C, Algorithm 2 lines 13-15).
+
+    The same minimal-step rule and frozen set as `front_propagation`, started at the refined end
+    p_e, until the source, where the arrival time is 0 (M(p_t) = 0), lies within reach. Returns the
+    connected pixel path ordered tip → end, (N, 2) int64 (x, y).
+
+    The frozen set can, on an unlucky map, wall the walk off from the source (a dead end). With
+    ``fallback`` the path is then the plain steepest descent (`descent_path`), which always reaches
+    the source of an arrival map; without it a ValueError is raised.
+    """
+    time = np.asarray(time)
+    h, w = time.shape
+    x, y = pixel_of(end, (h, w))
+    if not np.isfinite(time[y, x]):
+        raise ValueError(f"the end ({x}, {y}) was never reached by the front")
+    ring = ring_offsets(int(step))
+    if max_steps is None:
+        max_steps = 4 * (h + w) + 1000
+    frozen = np.zeros((h, w), dtype=bool)
+    frozen[y, x] = True
+    xs, ys = [x], [y]
+    reached = time[y, x] <= 0
+    for _ in range(max_steps):
+        if reached:
+            break
+        x0, x1, y0, y1 = max(x - step, 0), min(x + step + 1, w), max(y - step, 0), min(y + step + 1, h)
+        square = time[y0:y1, x0:x1]
+        k = int(np.argmin(np.where(np.isnan(square), np.inf, square)))
+        if square.flat[k] <= 0:  # the source is within reach: M(p_t) = 0
+            sy, sx = divmod(k, x1 - x0)
+            xs.append(sx + x0)
+            ys.append(sy + y0)
+            reached = True
+            break
+        _, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
+        frozen[y0:y1, x0:x1] = True
+        if bx < 0:
+            break
+        x, y = bx, by
+        xs.append(x)
+        ys.append(y)
+    if not reached:
+        if not fallback:
+            raise ValueError("back propagation did not reach the source (arrival time 0)")
+        return descent_path(time, end)
+    walk = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
+    return join_pixels(walk[::-1])
+
+
+def descent_path(time: np.ndarray, start: np.ndarray | tuple[float, float]) -> np.ndarray:
+    """Discrete steepest descent of the arrival map from ``start`` to the source.
+
+    Each step goes to the 8-neighbour with the steepest fall (M(p) - M(n)) / |p - n|. An arrival
+    map (the solution of eq. 12) has no local minimum but the source, so the walk ends there; it
+    also stops on any pixel with no lower neighbour. Returns (N, 2) int64 (x, y) ordered source →
+    ``start`` (tip → end).
+    """
+    time = np.asarray(time)
+    h, w = time.shape
+    x, y = pixel_of(start, (h, w))
+    if not np.isfinite(time[y, x]):
+        raise ValueError(f"the start ({x}, {y}) was never reached by the front")
+    xs, ys = [x], [y]
+    current = float(time[y, x])
+    for _ in range(h * w):
+        if current <= 0:
+            break
+        best_slope, bx, by, bt = 0.0, -1, -1, current
+        for (dx, dy), length in zip(_OFFSETS, _STEP_LENGTH):
+            nx, ny = x + dx, y + dy
+            if 0 <= nx < w and 0 <= ny < h:
+                t = time[ny, nx]
+                slope = (current - t) / length
+                if slope > best_slope:  # strictly downhill; NaN compares False
+                    best_slope, bx, by, bt = slope, nx, ny, float(t)
+        if bx < 0:
+            break
+        x, y, current = bx, by, bt
+        xs.append(x)
+        ys.append(y)
+    path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
+    return path[::-1].copy()
+
+
+def arrival_slope(time: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """The upwind slope of the arrival map at the given pixels: the largest fall
+    (M(p) - M(q)) / |p - q| to an 8-neighbour q. By the eikonal equation (eq. 12, ‖∇M‖ = P̃)
+    this is the potential the front crossed the pixel with, so it tells the thread (quick, small
+    slope) from the background and the thread's blurred rim (slow) without the potential image.
+    """
+    time = np.asarray(time, dtype=np.float64)
+    h, w = time.shape
+    xs = np.asarray(xs, dtype=np.int64)
+    ys = np.asarray(ys, dtype=np.int64)
+    here = time[ys, xs]
+    slope = np.zeros(len(xs))
+    for (dx, dy), length in zip(_OFFSETS, _STEP_LENGTH):
+        nx, ny = xs + dx, ys + dy
+        inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
+        there = np.full(len(xs), np.inf)
+        there[inside] = time[ny[inside], nx[inside]]
+        fall = np.where(np.isfinite(there), (here - there) / length, 0.0)
+        slope = np.maximum(slope, fall)
+    slope[~np.isfinite(here)] = np.inf
+    return slope

@@ -1,0 +1,92 @@
+"""The paper's tracer: front propagation, turning point, end refinement, back propagation
+(Lu et al. 2020, Section IV-C, Algorithm 2, Fig. 4-5)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.plugin import StageContext, Tracer
+
+from ._common import Trace, TracerParams, check_inputs, find_thread, finish, quick_pixels, run_plugin, walk_step
+from ._thread import end_in_roi
+from ._walk import arrival_slope, back_propagation, front_propagation
+
+try:  # the lead adds the hook markers; until then the function is plain
+    from suturekit.framework.hookspecs import hookimpl
+except ImportError:  # pragma: no cover
+    def hookimpl(fn):  # type: ignore[no-redef]
+        return fn
+
+
+class FrontBackParams(TracerParams):
+    chi: int = Field(10, ge=1, le=1000, description="turning-point tolerance χ: stop when this many path points have larger arrival times than the current one (Fig. 5)")
+    roi_size_px: int = Field(41, ge=3, le=401, description="side (px) of the region of interest around the turning point in which the end is refined")
+    step_px: int | None = Field(None, ge=1, le=20, description="walk step radius r (candidates on the ring at distance r, the (2r+1)² square frozen); 1 is the paper's 8-neighbour rule; None: the thread's half-width near the tip + 1")
+    max_off_thread_px: float = Field(8.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread's mask (needed with a ridge potential, whose front does not turn round the end)")
+
+
+def trace_front_back(
+    time: np.ndarray,
+    response: np.ndarray,
+    mask: np.ndarray,
+    tip: np.ndarray,
+    params: FrontBackParams | None = None,
+    **options: Any,
+) -> Trace:
+    """Trace the thread from the tip on the arrival map, as Algorithm 2 does.
+
+    1. the tip's thread: the component of ``mask`` nearest the tip (`thread_component`); none
+       within ``snap_px``: the tip is on background;
+    2. front propagation from the tip (eq. 22, frozen set, Fig. 4) to the turning point p_turn
+       (tolerance χ, Fig. 5), or to where the walk leaves the thread (`front_propagation`);
+    3. end refinement: in the RoI of side ``roi_size_px`` centred on p_turn, the end p_e is the
+       pixel of the tip's mask component with the largest arrival time among those the front
+       crossed at the thread's pace (arrival-map slope at most ``max_slowdown`` times the median
+       slope along the front walk) — the far end along the thread, not its slow blurred rim nor
+       clutter stuck to it;
+    4. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
+    5. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
+       accuracy (`refine_centerline`), and its end placed where the response along the axis
+       falls off (`locate_end`).
+
+    ``time`` is the arrival map from the tip (inf where not reached), ``response`` the filter
+    response, ``mask`` the thread mask, ``tip`` (x, y); all in the same (rectified) pixels.
+    Options are the fields of `FrontBackParams`. Raises ReconstructionError when there is no thread
+    to trace.
+    """
+    p = params if params is not None else FrontBackParams(**options)
+    time, response, mask, tip_px = check_inputs(time, response, mask, tip)
+    thread = find_thread(mask, tip_px, p)
+    step = p.step_px if p.step_px is not None else walk_step(thread)
+    front = front_propagation(
+        time, tip_px, p.chi, step=step, thread=thread.pixels,
+        max_off_thread=math.ceil(p.max_off_thread_px / step),
+    )
+    walked = front.path[1 : front.turning_index + 1]
+    pace = float(np.median(arrival_slope(time, walked[:, 0], walked[:, 1]))) if len(walked) else np.inf
+    turning = (int(front.path[front.turning_index, 0]), int(front.path[front.turning_index, 1]))
+    candidates = quick_pixels(time, thread.pixels, pace * p.max_slowdown, around=turning, radius=p.roi_size_px // 2)
+    end = end_in_roi(time, candidates, turning, p.roi_size_px)
+    if end is None:
+        raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
+    contour = back_propagation(time, end, step=step)
+    return finish(contour, response, thread, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
+
+
+class FrontBack(Tracer):
+    """Front and back propagation on the arrival map with a frozen set (Lu et al. 2020, Algorithm 2)."""
+
+    name = "front-back"
+    Params = FrontBackParams
+
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        return run_plugin(trace_front_back, self.params, inputs, ctx)  # type: ignore[arg-type]
+
+
+@hookimpl
+def suturekit_register_plugins(register) -> None:  # noqa: ANN001
+    register(FrontBack)
