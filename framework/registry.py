@@ -25,6 +25,12 @@ log = logging.getLogger(__name__)
 #: Modules of the plugins that ship with suturekit, registered through `hookspecs`.
 BUILTIN_PLUGINS: tuple[str, ...] = (
     "suturekit.plugins.detectors.manual",
+    "suturekit.plugins.filters.frangi",
+    "suturekit.plugins.filters.sato",
+    "suturekit.plugins.tracers.front_back",
+    "suturekit.plugins.tracers.geodesic",
+    "suturekit.plugins.matchers.row_equal",
+    "suturekit.plugins.matchers.interpolated",
 )
 
 _NAME = re.compile(r"^[a-z][a-z0-9_-]*$")

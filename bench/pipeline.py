@@ -1,0 +1,66 @@
+"""Time per stage and in total for one stereo pair, at 1280x720 and 1920x1080.
+
+    .venv/bin/python bench/pipeline.py [--pipeline paper] [--pairs 5] [--oracle-tip]
+
+Scenes come from the generator (fixed seeds), so the numbers are reproducible; the first run of
+each size is a warm-up (rectification maps, model load) and is not counted. Peak memory is the
+process's maximum resident set size at the end.
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+from suturekit.framework.api import prepare_pipeline
+from suturekit.framework.errors import SuturekitError
+from suturekit.framework.io import load_stereo, read_json
+from suturekit.framework.runner import Runner
+from suturekit.framework.synth import generate_scene, write_scene
+
+SIZES = ((1280, 720), (1920, 1080))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pipeline", default="paper")
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--oracle-tip", action="store_true", help="truth tips via the manual detector")
+    ap.add_argument("--scenario", default="porcine")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="suturekit-bench-"))
+    print(f"pipeline {args.pipeline}, {args.pairs} pairs per size, scenario {args.scenario}")
+    for size in SIZES:
+        timings: dict[str, list[float]] = {}
+        failures = 0
+        for i in range(args.pairs + 1):
+            scene = generate_scene(1000 + i, args.scenario, size=size)
+            folder = tmp / f"{size[0]}x{size[1]}-{i}"
+            write_scene(scene, folder)
+            truth = read_json(folder / "truth.json")
+            tips = {v: truth[v]["tip_px"] for v in ("left", "right")} if args.oracle_tip else None
+            pipeline = prepare_pipeline(args.pipeline, tips=tips)
+            left, right, calib = load_stereo(folder / "left.png", folder / "right.png", folder / "stereo.yml")
+            try:
+                result = Runner(pipeline).run(left, right, calib).result
+            except SuturekitError as exc:
+                failures += 1
+                print(f"  {folder.name}: {exc}", file=sys.stderr)
+                continue
+            if i == 0:
+                continue  # warm-up
+            for stage, t in result["timings_s"].items():
+                timings.setdefault(stage, []).append(t)
+        print(f"\n{size[0]}x{size[1]}  (median over {len(timings.get('total', []))} pairs, {failures} failed)")
+        for stage, values in timings.items():
+            print(f"  {stage:<12} {1000 * statistics.median(values):8.1f} ms")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak memory (max RSS) {peak_mb:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
