@@ -43,7 +43,9 @@ def test_valid_pipeline_resolves_default_wiring(fake_plugins):
 
 def test_unknown_plugin_suggests_nearest_and_lists_kind(fake_plugins):
     (err,) = _errors(_data(stages__enhance__plugin="invrt"), fake_plugins)
-    assert err == "[stages.enhance.plugin] unknown plugin 'invrt'; did you mean 'invert'? (filters: invert)"
+    filters = ", ".join(fake_plugins.names("filter"))
+    assert "invert" in filters
+    assert err == f"[stages.enhance.plugin] unknown plugin 'invrt'; did you mean 'invert'? (filters: {filters})"
 
 
 def test_param_out_of_bounds_names_key_and_value(fake_plugins):
