@@ -61,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"suturekit: {exc}", file=sys.stderr)
         return exc.exit_status
+    except BrokenPipeError:  # e.g. `suturekit plugins | head`: the reader left, nothing to say
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("suturekit: interrupted", file=sys.stderr)
         return 130
