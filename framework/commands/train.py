@@ -1,0 +1,67 @@
+"""``suturekit train``: train the learned tip detector (paper Section II) and export it to ONNX.
+
+Needs the ``[train]`` extra (torch, onnx). The data folder holds scene folders (as ``suturekit
+synth`` writes them; both views are used) or the user's own labelled images (``labels.json``,
+see `suturekit.plugins.detectors.labels`).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+from pathlib import Path
+
+from ..errors import UsageError
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the LSTM tip detector and export it to ONNX",
+        description="Train the CNN + LSTM tip detector (Hungarian loss, RMSprop) on scene folders or labelled images "
+        "(labels.json: [{\"image\": \"img.png\", \"boxes\": [[x0, y0, x1, y1], ...]}, ...], one box centred on each tip), "
+        "checkpoint every epoch and export the model to ONNX for the 'lstm' detector (--set detect.model=FILE).",
+    )
+    p.add_argument("--data", required=True, metavar="DIR", help="scene folders (truth.json) or labelled images (labels.json)")
+    p.add_argument("--out", default="model.onnx", metavar="FILE", help="the ONNX model to write (default: model.onnx)")
+    p.add_argument("--epochs", type=int, default=14, metavar="E", help="epochs to train (default: 14)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the weights, data order and augmentation (default: 0)")
+    p.add_argument("--resume", metavar="CKPT", help="continue from a checkpoint (its settings win; --epochs may extend)")
+    p.add_argument("--checkpoint", metavar="FILE", help="where the per-epoch checkpoint goes (default: OUT with suffix .ckpt)")
+    p.add_argument("--batch-size", type=int, default=8, metavar="B", help="images per step (default: 8)")
+    p.add_argument("--lr", type=float, default=1e-3, metavar="LR", help="RMSprop learning rate (default: 1e-3, the paper's)")
+    p.add_argument("--grey", action="store_true", help="train on grey images instead of BGR colour")
+    p.add_argument("--val", metavar="DIR", help="held-out scenes or labelled images scored after each epoch")
+    p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads (default: 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    if importlib.util.find_spec("torch") is None or importlib.util.find_spec("onnx") is None:
+        raise UsageError("suturekit train needs torch and onnx: pip install 'suturekit[train]'")
+    for name, low in (("--epochs", 1), ("--batch-size", 1), ("--threads", 1)):
+        value = getattr(args, name[2:].replace("-", "_"))
+        if value < low:
+            raise UsageError(f"{name} must be at least {low} (got {value})")
+    if not args.lr > 0:
+        raise UsageError(f"--lr must be positive (got {args.lr})")
+    if not Path(args.data).is_dir():
+        raise UsageError(f"--data {args.data}: no such folder")
+    if args.val is not None and not Path(args.val).is_dir():
+        raise UsageError(f"--val {args.val}: no such folder")
+    if args.resume is not None and not Path(args.resume).is_file():
+        raise UsageError(f"--resume {args.resume}: checkpoint not found")
+    out = Path(args.out)
+    if out.suffix.lower() != ".onnx":
+        raise UsageError(f"--out {out}: the model file must end in .onnx")
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out {out}: is a folder")
+
+    from suturekit.plugins.detectors.training import TrainConfig, train_from_folder
+
+    config = TrainConfig(epochs=args.epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr, channels=1 if args.grey else 3)
+    train_from_folder(
+        args.data, out, config, resume=args.resume, checkpoint=args.checkpoint, val_dir=args.val,
+        threads=args.threads, progress=not args.no_progress,
+    )
+    return 0

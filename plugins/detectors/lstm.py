@@ -1,0 +1,207 @@
+"""The paper's learned tip detector (Section II; after Stewart et al., CVPR 2016), run with
+onnxruntime.
+
+The image is resized to 640x480 (the paper's input), converted to grey and standardised (zero
+mean, unit deviation), and a small CNN encodes it into a 20x15 grid of cells (stride 32). In
+each cell an LSTM decodes up to K tip boxes in falling confidence, each step conditioned on the
+previous one (its hidden state and the previous box fed back); a box is the 32 px label box of
+the tip at 640x480, so a step gives a confidence and the tip's position. Decoding in a cell
+stops at the first step below the confidence threshold. Candidates of all cells are merged by
+non-maximum suppression (within ``nms_radius_px`` at 640x480) and mapped back to the pixels of
+the image given. The model is trained with the Hungarian loss of eq. 1 (see
+`suturekit.plugins.detectors.training`, which needs the ``[train]`` extra); this module needs only
+numpy, OpenCV and onnxruntime, never torch.
+
+The ONNX model takes ``image`` (B, C, 480, 640) float32 (the standardised image, `prepare_image`)
+and gives ``confidence`` (B, K, 15, 20) in [0, 1] and ``position`` (B, K, 15, 20, 2), the tip
+(x, y) in 640x480 pixels, for each decoding step of each cell.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from pydantic import Field
+
+from suturekit.framework.errors import UsageError
+from suturekit.framework.hookspecs import hookimpl
+from suturekit.framework.imageops import to_gray
+from suturekit.framework.plugin import Detector, DetectorParams, StageContext
+
+INPUT_SIZE = (640, 480)  # (width, height) the model sees, the paper's
+CELL_PX = 32  # grid stride at INPUT_SIZE
+GRID_SHAPE = (INPUT_SIZE[1] // CELL_PX, INPUT_SIZE[0] // CELL_PX)  # (rows, cols) = (15, 20)
+MIN_STD = 0.02  # standardisation floor: a flat image is not blown up into noise
+BUNDLED_MODEL = Path(__file__).with_name("lstm.onnx")
+MODEL_FORMAT = "suturekit.lstm-tip/1"
+
+
+# ------------------------------------------------------------------------------ pure functions
+def image_to_float(image: np.ndarray, channels: int) -> np.ndarray:
+    """``image`` (HxW grey, HxWx3 BGR, HxWx4 BGRA; uint8, uint16 or float in [0, 1]) as float32
+    HxW (``channels`` = 1, grey) or HxWx3 BGR (``channels`` = 3) in [0, 1]."""
+    image = np.asarray(image)
+    if channels == 1:
+        return to_gray(image)
+    if channels != 3:
+        raise ValueError(f"channels must be 1 or 3, got {channels}")
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = image[:, :, :3]
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        gray = to_gray(image)
+        return np.repeat(gray[:, :, None], 3, axis=2)
+    scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(image.dtype)
+    out = image.astype(np.float32) * np.float32(scale) if scale else np.clip(np.nan_to_num(image.astype(np.float32)), 0, 1)
+    return out
+
+
+def resize_to_input(image: np.ndarray) -> np.ndarray:
+    """An image resized to the model's 640x480 (area interpolation when shrinking)."""
+    height, width = image.shape[:2]
+    if (width, height) == INPUT_SIZE:
+        return image
+    shrink = width >= INPUT_SIZE[0] and height >= INPUT_SIZE[1]
+    return cv2.resize(image, INPUT_SIZE, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def standardize(image: np.ndarray) -> np.ndarray:
+    """float32 HxW or HxWxC in [0, 1] → (C, H, W) with zero mean and unit deviation over the
+    whole image (the deviation floored at ``MIN_STD``), so exposure and gain do not matter."""
+    image = np.asarray(image, np.float32)
+    if image.ndim == 2:
+        image = image[:, :, None]
+    mean = float(image.mean())
+    std = max(float(image.std()), MIN_STD)
+    return np.ascontiguousarray(((image - mean) / std).transpose(2, 0, 1), dtype=np.float32)
+
+
+def prepare_image(image: np.ndarray, channels: int = 1) -> np.ndarray:
+    """The model's input (1, C, 480, 640) float32 for an image of any size and type."""
+    return standardize(resize_to_input(image_to_float(image, channels)))[None]
+
+
+def to_input_pixels(points: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(N, 2) points from an image of ``image_size`` (width, height) to 640x480 pixels (pixel
+    centres at integers, as cv2.resize maps them)."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    scale = np.array([INPUT_SIZE[0] / image_size[0], INPUT_SIZE[1] / image_size[1]])
+    return (points + 0.5) * scale - 0.5
+
+
+def from_input_pixels(points: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """The inverse of `to_input_pixels`."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    scale = np.array([image_size[0] / INPUT_SIZE[0], image_size[1] / INPUT_SIZE[1]])
+    return (points + 0.5) * scale - 0.5
+
+
+def decode_cells(confidence: np.ndarray, position: np.ndarray, threshold: float) -> np.ndarray:
+    """Every cell's decoded boxes as candidates (N, 3) = (x, y, confidence), best first.
+
+    ``confidence`` is (K, rows, cols), ``position`` (K, rows, cols, 2), step k of each cell's
+    LSTM at [k]. A cell's sequence ends at its first step below ``threshold`` (Section II-A:
+    "the detection is terminated when the LSTM is unable to find a new box with a confidence
+    above the threshold"), so later steps never count even if they score higher.
+    """
+    confidence = np.asarray(confidence, np.float64)
+    position = np.asarray(position, np.float64)
+    alive = np.cumprod(confidence >= threshold, axis=0).astype(bool)
+    cand = np.concatenate([position[alive], confidence[alive][:, None]], axis=1)
+    return cand[np.argsort(-cand[:, 2], kind="stable")]
+
+
+def suppress_nearby(candidates: np.ndarray, radius: float, limit: int | None = None) -> np.ndarray:
+    """Greedy non-maximum suppression of point candidates (N, 3) sorted best first: a candidate
+    within ``radius`` of a better kept one is dropped. At most ``limit`` are kept."""
+    candidates = np.asarray(candidates, np.float64).reshape(-1, 3)
+    kept: list[int] = []
+    for i in range(len(candidates)):
+        if limit is not None and len(kept) >= limit:
+            break
+        if kept:
+            d = np.hypot(*(candidates[kept, :2] - candidates[i, :2]).T)
+            if np.any(d <= radius):
+                continue
+        kept.append(i)
+    return candidates[kept]
+
+
+# --------------------------------------------------------------------------------------- plugin
+class LSTMParams(DetectorParams):
+    model: str | None = Field(None, description="path to the ONNX model; None: the bundled plugins/detectors/lstm.onnx")
+    threshold: float = Field(0.5, gt=0, lt=1, description="confidence that ends a cell's decoding; candidates below are dropped")
+    max_candidates: int = Field(5, ge=1, le=100, description="at most this many candidates, best first")
+    nms_radius_px: float = Field(16.0, ge=0, description="candidates closer than this (at 640x480) merge into the best one")
+    fallback: bool = Field(True, description="when nothing reaches the threshold, give the single most confident box anyway")
+    threads: int = Field(1, ge=1, le=16, description="onnxruntime intra-op threads")
+
+
+class LSTMDetector(Detector):
+    """The learned tip detector of the paper: CNN + LSTM decoding boxes per cell (Section II)."""
+
+    name = "lstm"
+    Params = LSTMParams
+
+    def __init__(self, params: LSTMParams | None = None) -> None:
+        super().__init__(params)
+        path = Path(self.params.model) if self.params.model is not None else BUNDLED_MODEL
+        self.model_path = path
+        self.session, self.channels, self.metadata = load_session(path, self.params.threads)
+        self.input_name = self.session.get_inputs()[0].name
+
+    def predict(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480)."""
+        confidence, position = self.session.run(None, {self.input_name: prepare_image(image, self.channels)})
+        return confidence[0], position[0]
+
+    def detect(self, image: np.ndarray, ctx: StageContext | None = None) -> np.ndarray:
+        p = self.params
+        image = np.asarray(image)
+        size = (image.shape[1], image.shape[0])
+        confidence, position = self.predict(image)
+        cand = decode_cells(confidence, position, p.threshold)
+        if len(cand) == 0 and p.fallback:
+            cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
+        cand = suppress_nearby(cand, p.nms_radius_px, p.max_candidates)
+        cand[:, :2] = from_input_pixels(cand[:, :2], size)
+        if ctx is not None:
+            ctx.log("cells_confidence", confidence.max(axis=0).astype(np.float32))
+        return cand
+
+
+def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, dict[str, str]]:
+    """An onnxruntime session for a tip model, its input channel count and its metadata.
+
+    Raises `UsageError` when the file is missing or is not a tip model of this format.
+    """
+    import onnxruntime as ort
+
+    path = Path(path)
+    if not path.is_file():
+        hint = " (the bundled model is missing: reinstall suturekit, or train one with `suturekit train`)" if path == BUNDLED_MODEL else ""
+        raise UsageError(f"{path}: LSTM tip model not found{hint}")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = int(threads)
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 3
+    try:
+        session = ort.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        raise UsageError(f"{path}: not an ONNX model onnxruntime can load ({str(exc).splitlines()[0][:200]})") from None
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    shape = inputs[0].shape if len(inputs) == 1 else None
+    if shape is None or len(shape) != 4 or shape[1] not in (1, 3) or tuple(shape[2:]) != (INPUT_SIZE[1], INPUT_SIZE[0]) or len(outputs) != 2:
+        raise UsageError(
+            f"{path}: not a suturekit tip model (expected one input (B, 1|3, {INPUT_SIZE[1]}, {INPUT_SIZE[0]}) and outputs "
+            f"confidence, position; got inputs {[i.shape for i in inputs]})"
+        )
+    metadata = dict(session.get_modelmeta().custom_metadata_map)
+    return session, int(shape[1]), metadata
+
+
+@hookimpl
+def suturekit_register_plugins(register: Any) -> None:
+    register(LSTMDetector)

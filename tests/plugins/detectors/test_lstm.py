@@ -1,0 +1,212 @@
+"""The LSTM tip detector plugin (onnxruntime only): decoding, NMS, pixel mapping, the bundled
+model on synthetic scenes, the stereo reconciliation and running without torch."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from suturekit.framework.errors import UsageError
+from suturekit.framework.plugin import StageContext
+from suturekit.plugins.detectors import lstm
+from suturekit.plugins.detectors.lstm import (
+    BUNDLED_MODEL, LSTMDetector, decode_cells, from_input_pixels, prepare_image, suppress_nearby, to_input_pixels,
+)
+
+
+def _ctx(view="left", shape=None):
+    return StageContext(stage="detect", view=view, rng=np.random.default_rng(0), image_shape=shape)
+
+
+# ------------------------------------------------------------------------------ pure functions
+def test_decode_stops_at_the_first_step_below_threshold():
+    confidence = np.zeros((3, 15, 20))
+    position = np.zeros((3, 15, 20, 2))
+    confidence[:, 2, 3] = [0.9, 0.3, 0.8]  # step 2 is high but comes after a low step
+    position[:, 2, 3] = [[10, 20], [30, 40], [50, 60]]
+    confidence[:, 5, 5] = [0.7, 0.6, 0.1]
+    position[:, 5, 5] = [[100, 100], [200, 200], [300, 300]]
+    cand = decode_cells(confidence, position, threshold=0.5)
+    assert cand.tolist() == [[10, 20, 0.9], [100, 100, 0.7], [200, 200, 0.6]]
+    assert decode_cells(confidence, position, threshold=0.95).shape == (0, 3)
+
+
+def test_suppress_nearby_keeps_the_best_of_each_cluster():
+    cand = np.array([[0, 0, 0.9], [10, 0, 0.8], [30, 0, 0.7], [30, 15, 0.6], [100, 100, 0.5]], float)
+    assert suppress_nearby(cand, 16.0)[:, 2].tolist() == [0.9, 0.7, 0.5]
+    assert suppress_nearby(cand, 16.0, limit=2)[:, 2].tolist() == [0.9, 0.7]
+    assert len(suppress_nearby(cand, 0.0)) == 5
+
+
+def test_pixel_mapping_matches_the_generator_label_box():
+    # truth.json's tip_box_640x480 of a tip at (638.039546, 601.477822) in a 1280x720 image
+    xy = to_input_pixels(np.array([[638.039546, 601.477822]]), (1280, 720))[0]
+    assert np.allclose(xy, [302.77 + 16, 384.819 + 16], atol=1e-3)
+    back = from_input_pixels(xy[None], (1280, 720))[0]
+    assert np.allclose(back, [638.039546, 601.477822])
+
+
+def test_prepare_image_types_and_standardisation():
+    rng = np.random.default_rng(0)
+    bgr8 = rng.integers(0, 256, (720, 1280, 3), dtype=np.uint8)
+    x = prepare_image(bgr8, channels=3)
+    assert x.shape == (1, 3, 480, 640) and x.dtype == np.float32
+    assert abs(float(x.mean())) < 1e-4 and float(x.std()) == pytest.approx(1.0, abs=1e-3)
+    x16 = prepare_image(bgr8.astype(np.uint16) * 257, channels=3)
+    assert np.abs(x16 - x).max() < 1e-3
+    grey = prepare_image(bgr8[:, :, 0], channels=3)
+    assert grey.shape == (1, 3, 480, 640) and np.array_equal(grey[0, 0], grey[0, 2])
+    assert prepare_image(bgr8, channels=1).shape == (1, 1, 480, 640)
+    flat = prepare_image(np.full((480, 640), 100, np.uint8), channels=1)
+    assert np.all(np.isfinite(flat)) and np.abs(flat).max() < 1e-3
+
+
+# --------------------------------------------------------------------------------- the plugin
+def test_missing_or_bad_model_is_a_usage_error(tmp_path):
+    with pytest.raises(UsageError, match="not found"):
+        LSTMDetector(LSTMDetector.Params(model=str(tmp_path / "nope.onnx")))
+    (tmp_path / "junk.onnx").write_bytes(b"\x00junk")
+    with pytest.raises(UsageError, match="ONNX"):
+        LSTMDetector(LSTMDetector.Params(model=str(tmp_path / "junk.onnx")))
+
+
+def test_params_are_validated():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        LSTMDetector.Params(threshold=1.5)
+    with pytest.raises(ValidationError):
+        LSTMDetector.Params(max_candidates=0)
+    with pytest.raises(ValidationError):
+        LSTMDetector.Params(bogus=1)
+
+
+def test_registers_through_the_hook():
+    from suturekit.framework.registry import build_registry
+
+    registry = build_registry(builtins=["suturekit.plugins.detectors.lstm"], entry_points=False)
+    assert registry.get("detector", "lstm") is LSTMDetector
+
+
+@pytest.fixture(scope="module")
+def synth_scenes():
+    """Two rendered scenes (light board, porcine) at 1280x720, never seen in training (the
+    shipped model's data seeds are 20240601 and 20240602)."""
+    from suturekit.framework.synth import generate_scene
+
+    return [generate_scene(seed, scenario, None, (1280, 720)) for seed, scenario in ((7, "light"), (11, "porcine"))]
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return LSTMDetector()
+
+
+def test_bundled_model_finds_the_tip(synth_scenes, detector):
+    for scene in synth_scenes:
+        for view in ("left", "right"):
+            image = getattr(scene, view)
+            cand = detector.detect(image, _ctx(view, image.shape[:2]))
+            truth = np.asarray(scene.truth[view]["tip_px"])
+            assert cand.shape[1] == 3 and np.all(np.diff(cand[:, 2]) <= 0)
+            error = np.hypot(*(cand[0, :2] - truth))
+            assert error < 6.0, (scene.truth["scenario"], view, error, cand[:3])
+            # grey and 16-bit versions of the same image give the same tip
+            grey = detector.detect(image.mean(axis=2).astype(np.uint8), _ctx(view))
+            wide = detector.detect(image.astype(np.uint16) * 257, _ctx(view))
+            assert np.hypot(*(wide[0, :2] - cand[0, :2])) < 1.0
+            assert np.hypot(*(grey[0, :2] - truth)) < 12.0
+
+
+def test_candidates_are_in_the_given_image_pixels(synth_scenes, detector):
+    import cv2
+
+    image = synth_scenes[0].left
+    half = cv2.resize(image, (640, 360), interpolation=cv2.INTER_AREA)
+    full = detector.detect(image, _ctx())[0, :2]
+    small = detector.detect(half, _ctx())[0, :2]
+    assert np.allclose((small + 0.5) * 2 - 0.5, full, atol=3.0)
+
+
+class _Scripted(LSTMDetector):
+    """The bundled model's session, but the raw outputs scripted per view."""
+
+    script: dict = {}
+
+    def predict(self, image):
+        return self.script[self._view]
+
+    def detect(self, image, ctx=None):
+        self._view = ctx.view
+        return super().detect(image, ctx)
+
+
+def _cells(*boxes):
+    """Raw outputs with one decoded box per (row, col, x, y, confidence)."""
+    confidence = np.zeros((3, 15, 20), np.float32)
+    position = np.zeros((3, 15, 20, 2), np.float32)
+    for row, col, x, y, c in boxes:
+        confidence[0, row, col] = c
+        position[0, row, col] = (x, y)
+    return confidence, position
+
+
+def test_reconcile_picks_the_candidates_on_one_rectified_row():
+    detector = _Scripted()
+    # Best-scoring candidates are on different rows; the second-best pair shares row 300.
+    detector.script = {
+        "left": _cells((3, 10, 330.0, 100.0, 0.95), (9, 12, 400.0, 300.0, 0.80)),
+        "right": _cells((12, 8, 260.0, 380.0, 0.90), (9, 11, 360.0, 301.0, 0.75)),
+    }
+    image = np.zeros((480, 640, 3), np.uint8)
+    outputs = {view: detector.run({"image": image}, _ctx(view, (480, 640))) for view in ("left", "right")}
+    assert outputs["left"]["tip"].tolist() == [330.0, 100.0]  # each view alone takes its best
+    assert len(outputs["left"]["candidates"]) == 2
+    reconciled = detector.reconcile(outputs, _ctx(None))
+    assert reconciled["left"]["tip"].tolist() == [400.0, 300.0]
+    assert reconciled["right"]["tip"].tolist() == [360.0, 301.0]
+
+
+def test_fallback_and_threshold():
+    detector = _Scripted()
+    detector.script = {"left": _cells((3, 10, 330.0, 100.0, 0.3))}
+    image = np.zeros((480, 640), np.uint8)
+    assert detector.detect(image, _ctx())[:, :2].tolist() == [[330.0, 100.0]]
+    strict = _Scripted(LSTMDetector.Params(fallback=False))
+    strict.script = detector.script
+    from suturekit.framework.errors import ReconstructionError
+
+    with pytest.raises(ReconstructionError, match="no tip candidate"):
+        strict.run({"image": image}, _ctx())
+
+
+def test_plugin_runs_without_torch(tmp_path):
+    import cv2
+
+    from helpers.fake_tips import fake_tip_image
+
+    left, _, _ = fake_tip_image(np.random.default_rng(0), (1280, 720), "light")
+    cv2.imwrite(str(tmp_path / "img.png"), left)
+    code = (
+        "import sys, json, cv2\n"
+        "from suturekit.plugins.detectors.lstm import LSTMDetector\n"
+        "det = LSTMDetector()\n"
+        f"cand = det.detect(cv2.imread({str(tmp_path / 'img.png')!r}))\n"
+        "print(json.dumps({'torch': 'torch' in sys.modules, 'n': len(cand)}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result == {"torch": False, "n": result["n"]} and result["n"] >= 1
+
+
+def test_bundled_model_is_small_and_documented():
+    assert BUNDLED_MODEL.is_file()
+    assert BUNDLED_MODEL.stat().st_size <= 10 * 1024 * 1024
+    card = BUNDLED_MODEL.with_name("MODEL_CARD.md").read_text()
+    assert "suturekit train" in card
+    _, channels, metadata = lstm.load_session(BUNDLED_MODEL)
+    assert metadata["format"] == lstm.MODEL_FORMAT and channels in (1, 3)
