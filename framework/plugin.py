@@ -170,9 +170,9 @@ class FilterParams(Params):
     polarity: Literal["dark", "bright", "auto"] = Field("dark", description="dark thread on bright background, the opposite, or decided near the tip")
     threshold: float = Field(0.05, ge=0, le=1, description="response above this is thread in the binary mask")
     potential: Literal["boundary", "ridge"] = Field("ridge", description="eq. 10 as printed (boundary, from |∇T|) or from T itself (ridge)")
-    s: float = Field(1.0, gt=0, description="potential gain s (eq. 10); see suturekit.framework.potential for the defaults")
+    s: float = Field(10.0, gt=0, description="potential gain s (eq. 10)")
     xi: float = Field(0.1, gt=0, description="potential offset ξ (eq. 10)")
-    w: float = Field(1e-3, ge=0, description="constant cost w added to the potential (eq. 9)")
+    w: float = Field(0.1, ge=0, description="constant cost w added to the potential (eq. 9); see suturekit.framework.potential for the defaults")
 
 
 class Filter(Plugin):

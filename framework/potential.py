@@ -10,12 +10,21 @@ Two forms, both from the filter response T in [0, 1] (eq. 8):
 
 Either way P̃ = P + w with the constant w of eq. 9, so P̃ ≥ w and P̃ > 0 everywhere.
 
-Defaults (also those of `FilterParams`): s = 1, ξ = 0.1, w = 1e-3. Off the thread (T = 0) the
-ridge cost is ξ^(-4) = 10⁴; on a strong thread (T = 1) it is (1.1)^(-4) ≈ 0.68, so the whole
-dynamic range is ((s + ξ)/ξ)^4 ≈ 1.5·10⁴: a thread pixel at T = 0.5 is ~1300x faster than
-background, yet arrival times across a 2000-pixel image stay far from float64's limits and the
-solver's neighbour updates keep their precision. A larger s/ξ makes the low end steeper
-(weak texture responses speed up more) and the range grows as (s/ξ)^4 (s = 10 gives 10⁸).
+Defaults (also those of `FilterParams`): s = 10, ξ = 0.1, w = 0.1. They are set by two ratios
+(scaling s and ξ together, with w by ξ^(-4), changes nothing but the unit of time):
+
+- s/ξ = 100 makes the low end steep: already at T = 0.05 a pixel is ~1300x faster than the
+  background (T = 0, cost ξ^(-4) = 10⁴), so a faint thread still guides the front;
+- w caps the fast end: above T ≈ 0.3 the cost is within 1.1·w, so the whole dynamic range is
+  (ξ^(-4) + w) / ((s + ξ)^(-4) + w) ≈ 10⁵. Without the cap, (1 + s/ξ)^4 ≈ 10⁸: then
+  scikit-fmm already leaves some pixels NaN (seen from 10⁶ up), for a small gain.
+
+Measured with scikit-fmm on 28 synthetic scenes (`suturekit.framework.synth`, 640x360, every
+scenario; `bench/potential.py`): the area the front has swept when it reaches the thread's far
+end, per thread pixel (lower is better; about the thread's width is ideal), geometric mean over
+the scenes: 16.9 for these defaults (range 10⁵, every arrival time finite), 15.1 for w = 10⁻³
+(range 10⁷, 38 pixels left NaN), 26.5 for s = 1, ξ = 0.1, w = 10⁻³ (range 1.5·10⁴, a worst
+scene 3x worse), 19.0 for the boundary form with s = 10, w = 10⁻³.
 """
 
 from __future__ import annotations
@@ -23,9 +32,9 @@ from __future__ import annotations
 import numpy as np
 
 FORMS = ("boundary", "ridge")
-DEFAULT_S = 1.0
+DEFAULT_S = 10.0
 DEFAULT_XI = 0.1
-DEFAULT_W = 1e-3
+DEFAULT_W = 0.1
 
 
 def potential_image(

@@ -77,9 +77,11 @@ def test_w_is_the_floor():
 
 
 def test_default_dynamic_range_is_moderate():
-    # Defaults: a strong thread is 10^3..10^5 times faster than the background.
-    result = potential_image(np.array([[0.0, 1.0]]))
-    assert 1e3 <= result[0, 0] / result[0, 1] <= 1e5
+    # Defaults: a strong thread is 10^4..10^6 times faster than the background, a faint one
+    # (T = 0.05) already 100 times.
+    result = potential_image(np.array([[0.0, 0.05, 1.0]]))[0]
+    assert 1e4 <= result[0] / result[2] <= 1e6
+    assert result[0] / result[1] >= 100
 
 
 def test_defaults_match_filter_params():
