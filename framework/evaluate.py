@@ -45,7 +45,7 @@ def run_scene(
     truth). Runners are reused across scenes through ``runner_cache`` (keyed by config digest), so
     models load once."""
     from .runner import Runner
-    from .scoring import failure_row, score
+    from .scoring import score
 
     paths = scene_paths(scene)
     truth = read_json(paths["truth"], "truth.json")
@@ -60,7 +60,7 @@ def run_scene(
             runner = cache[pipeline.digest()] = Runner(pipeline)
         output = runner.run(left, right, calib)
     except (ReconstructionError, SuturekitError) as exc:
-        row.update(failure_row(truth, error=str(exc), exit_status=exc.exit_status))
+        row.update(score(None, truth), error=str(exc), exit_status=exc.exit_status)
         row["time_s"] = time.perf_counter() - t0
         return row
     row.update(score(output.result, truth, rng_seed=score_seed))

@@ -13,7 +13,8 @@ from collections.abc import Iterable
 from importlib.metadata import entry_points as _entry_points
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import pluggy
 
@@ -27,6 +28,8 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "suturekit.plugins.detectors.manual",
     "suturekit.plugins.filters.frangi",
     "suturekit.plugins.filters.sato",
+    "suturekit.plugins.solvers.fmm",
+    "suturekit.plugins.solvers.mfmm",
     "suturekit.plugins.tracers.front_back",
     "suturekit.plugins.tracers.geodesic",
     "suturekit.plugins.matchers.row_equal",
@@ -134,6 +137,23 @@ def default_registry() -> Registry:
     return build_registry()
 
 
+def _type_name(annotation: Any) -> str:
+    """A readable type: ``tuple[float, ...]``, ``'dark' | 'bright'``, ``float | None``."""
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin is Annotated:
+        return _type_name(args[0])
+    if origin is Literal:
+        return " | ".join(repr(a) for a in args)
+    if origin in (Union, types.UnionType):
+        return " | ".join(_type_name(a) for a in args)
+    if annotation is type(None):
+        return "None"
+    if origin is not None:
+        inner = ", ".join("..." if a is Ellipsis else _type_name(a) for a in args)
+        return f"{getattr(origin, '__name__', str(origin))}[{inner}]"
+    return getattr(annotation, "__name__", str(annotation))
+
+
 def describe_params(params_cls: type[Params]) -> list[dict[str, Any]]:
     """Each parameter's name, type, default, bounds and description (for ``suturekit plugins``)."""
     rows = []
@@ -144,8 +164,7 @@ def describe_params(params_cls: type[Params]) -> list[dict[str, Any]]:
                 value = getattr(meta, attr, None)
                 if value is not None:
                     bounds[attr] = value
-        annotation = finfo.annotation
-        type_name = getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
+        type_name = _type_name(finfo.annotation)
         default = finfo.default
         if isinstance(default, tuple):
             default = list(default)

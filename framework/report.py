@@ -19,7 +19,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("length_error_pct", "length err % mean", "mean_abs"),
     ("length_error_pct", "length err % max", "max_abs"),
     ("length_error_mm", "length err mm mean", "mean_abs"),
-    ("centerline_error_mean_px", "2D err px mean", "mean"),
+    ("centerline_error_px", "2D err px mean", "mean"),
     ("centerline_error_max_px", "2D err px max", "max"),
     ("end_error_px", "end err px median", "median"),
     ("tip_error_px", "tip err px median", "median"),
@@ -133,7 +133,7 @@ def write_eval_report(out: Path, rows: Sequence[dict[str, Any]], summary: dict[s
     scen = by_scenario(rows)
     boxplot(out / "length_error.png", {k: [abs(v) for v in _values(v_, "length_error_pct")] for k, v_ in scen.items()},
             "3D length error per scenario", "|error| % of length")
-    boxplot(out / "centerline_error.png", {k: _values(v_, "centerline_error_mean_px") for k, v_ in scen.items()},
+    boxplot(out / "centerline_error.png", {k: _values(v_, "centerline_error_px") for k, v_ in scen.items()},
             "2D centreline error per scenario", "mean error px")
     return table
 
@@ -182,6 +182,6 @@ def write_ablation_report(out: Path, ablation: Any, rows: Sequence[dict[str, Any
     _atomic_write(out / "report.csv", buf.getvalue())
     boxplot(out / "length_error.png", {n: [abs(v) for v in _values(rs, "length_error_pct")] for n, rs in per_variant.items()},
             "3D length error per variant", "|error| % of length")
-    boxplot(out / "centerline_error.png", {n: _values(rs, "centerline_error_mean_px") for n, rs in per_variant.items()},
+    boxplot(out / "centerline_error.png", {n: _values(rs, "centerline_error_px") for n, rs in per_variant.items()},
             "2D centreline error per variant", "mean error px")
     return ranking
