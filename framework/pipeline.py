@@ -32,7 +32,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import Field, ValidationError, field_validator
 
 from .errors import ConfigError, UsageError
 from .plugin import KINDS, Params, Plugin
@@ -48,9 +48,16 @@ _KIND_PLURAL = {"detector": "detectors", "filter": "filters", "solver": "solvers
 
 class RectifyParams(Params):
     alpha: float = Field(
-        0.0, ge=-1, le=1,
-        description="cv2.stereoRectify free scaling: 0 keeps only valid pixels, 1 keeps every original pixel, -1 OpenCV's default",
+        1.0, ge=-1, le=1,
+        description="cv2.stereoRectify free scaling: 1 keeps every original pixel (a thread near the border stays in view), 0 only valid pixels, -1 OpenCV's default",
     )
+
+    @field_validator("alpha")
+    @classmethod
+    def _alpha_range(cls, value: float) -> float:
+        if not (0.0 <= value <= 1.0 or value == -1.0):
+            raise ValueError("alpha must be in [0, 1], or -1 for OpenCV's default")
+        return value
 
 
 def _reconstruct_params_cls() -> type[Params]:
