@@ -13,8 +13,14 @@ left camera frame and its length:
    smoothing spline is fitted through the matches, one per coordinate of the disparity space
    ``(u, v, d)`` against the arc length there: in that space the matching noise is about the same
    in every coordinate, in pixels, while in millimetres it is several times larger in depth than
-   across. Its strength is ``noise_px`` (the residual RMS the spline may leave) or, left unset,
-   chosen from the data by generalised cross-validation.
+   across. Its strength is a length, ``smoothing_px`` = h: the spline acts as the low-pass filter
+   ``S = 1 / (1 + (h omega)^4)`` along the arc, applied twice (Tukey's twicing, ``1 - (1 - S)^2``),
+   so noise wiggles (wavelengths of a few pixels) go while true bends (radius r) shrink by only
+   about ``(h / r)^8``. The default h is tied to the expected noise of a traced centreline
+   (tenths of a pixel, wandering over a few pixels: bench/stereo.py measures it). A fixed length
+   rather than a data-driven choice: generalised cross-validation takes slowly wandering
+   (correlated) noise for signal, and the length then grows by several per cent. Alternatively
+   ``noise_px`` sets the residual RMS the spline may leave (the discrepancy principle).
 4. **Length.** The polyline length of the curve resampled densely (``resample_px``), in 3D.
 
 `reconstruct` is the entry point; `triangulate` and `polyline_length` are usable on their own.
@@ -24,8 +30,11 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from pydantic import Field
+from typing import Literal
+
+from pydantic import Field, field_validator
 from scipy.interpolate import make_interp_spline, make_smoothing_spline
+from scipy.ndimage import gaussian_filter1d
 
 from .errors import ReconstructionError
 from .plugin import Params
@@ -47,10 +56,21 @@ class ReconstructParams(Params):
     smoothing: bool = Field(
         True, description="fit a smoothing spline through the triangulated points (off: a cubic spline through them exactly)"
     )
+    smoothing_px: float | Literal["auto"] = Field(
+        "auto",
+        description="smoothing length h (pixels of arc in disparity space; 0.5 to 100): wiggles shorter than about 2*pi*h are removed, a bend of radius r shrinks by about (h/r)^8; 'auto': where the length is flattest as h grows",
+    )
     noise_px: float | None = Field(
         None, gt=0, le=10,
-        description="smoothing strength: the expected noise of the matched points (pixels, per coordinate of u, v, disparity); unset: chosen from the data by generalised cross-validation",
+        description="if set, the smoothing is chosen instead so that the spline leaves this residual RMS (pixels, per coordinate of u, v, disparity): the expected noise of the matches",
     )
+    @field_validator("smoothing_px")
+    @classmethod
+    def _smoothing_range(cls, value):
+        if value != "auto" and not 0.5 <= value <= 100:
+            raise ValueError(f"smoothing_px must be 'auto' or between 0.5 and 100 (got {value})")
+        return value
+
     polyline: bool = Field(
         False, description="measure the straight segments between the triangulated points, as the paper does (no spline, no smoothing)"
     )
@@ -106,37 +126,106 @@ def _chord_parameter(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
 
 
-def _fit_coordinate(t: np.ndarray, y: np.ndarray, noise_px: float | None):
-    """A cubic smoothing spline y(t); GCV when ``noise_px`` is None, else the smoothing whose
-    residual RMS equals ``noise_px`` (bisection on log lambda; residual grows with lambda)."""
-    if noise_px is None:
-        return make_smoothing_spline(t, y)
+def curve_parameter(uvd: np.ndarray, sigma: float = 2.0) -> np.ndarray:
+    """The spline parameter: arc length in disparity space of a lightly smoothed copy of the
+    points (a Gaussian of ``sigma`` samples). Chord lengths of the noisy points themselves would
+    hide part of the noise in the parameter, where the smoothing cannot see it. The ends are
+    extended by point reflection before filtering, so that a straight run keeps its spacing up
+    to the last point (a plain Gaussian would squeeze the parameter there and pull the fitted
+    ends inward along the thread)."""
+    n = len(uvd)
+    pad = int(4 * sigma) + 1
+    if n <= pad + 1:
+        t = _chord_parameter(uvd)
+    else:
+        head = 2.0 * uvd[0] - uvd[pad:0:-1]
+        tail = 2.0 * uvd[-1] - uvd[-2:-pad - 2:-1]
+        padded = np.concatenate([head, uvd, tail])
+        t = _chord_parameter(gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[pad:pad + n])
+    # Strictly increasing, whatever the smoothing did to nearly repeated points.
+    return t + 1e-6 * np.arange(n)
+
+
+def smoothing_spline(t: np.ndarray, values: np.ndarray, smoothing_px: float, *, twice: bool = True):
+    """A cubic smoothing spline through ``values`` (N, D) at ``t``, as a callable of t.
+
+    The penalty is lambda * integral f''^2 with lambda = rho * h^4 (rho points per unit of t,
+    h = ``smoothing_px``), which makes the spline the low-pass filter S = 1 / (1 + (h omega)^4)
+    at any point density. With ``twice`` the residual is smoothed once more and added back
+    (Tukey's twicing): the filter becomes 1 - (1 - S)^2, which keeps bends of radius r to within
+    (h / r)^8 instead of (h / r)^4, at the price of letting twice as much high-frequency noise
+    through (still 2 / (h omega)^4)."""
+    density = (len(t) - 1) / max(float(t[-1] - t[0]), 1e-12)
+    lam = density * smoothing_px**4
+    first = make_smoothing_spline(t, values, lam=lam)
+    if not twice:
+        return first
+    second = make_smoothing_spline(t, values - first(t), lam=lam)
+    return lambda x: first(x) + second(x)
+
+
+def _spline_for_noise(t: np.ndarray, values: np.ndarray, noise_px: float):
+    """The smoothing spline whose residual RMS (per coordinate) is ``noise_px``: the
+    discrepancy principle, by bisection on log lambda (the residual grows with lambda)."""
     scale = max(float(t[-1] - t[0]), 1.0)
-    lo, hi = -8.0 + 3 * np.log10(scale) - 6, 3 * np.log10(scale) + 6  # lambda ~ length^3
-    rms = lambda lam: float(np.sqrt(np.mean((make_smoothing_spline(t, y, lam=lam)(t) - y) ** 2)))  # noqa: E731
-    if rms(10.0**hi) <= noise_px:
-        return make_smoothing_spline(t, y, lam=10.0**hi)
-    for _ in range(40):
+    lo, hi = 3 * np.log10(scale) - 14, 3 * np.log10(scale) + 6  # lambda scales as length^3
+
+    def rms(log_lam: float) -> float:
+        fit = make_smoothing_spline(t, values, lam=10.0**log_lam)
+        return float(np.sqrt(np.mean((fit(t) - values) ** 2)))
+
+    if rms(hi) <= noise_px:
+        return make_smoothing_spline(t, values, lam=10.0**hi)
+    for _ in range(30):
         mid = 0.5 * (lo + hi)
-        if rms(10.0**mid) > noise_px:
+        if rms(mid) > noise_px:
             hi = mid
         else:
             lo = mid
-    return make_smoothing_spline(t, y, lam=10.0**lo)
+    return make_smoothing_spline(t, values, lam=10.0**lo)
 
 
-def _curve(uvd: np.ndarray, params: ReconstructParams):
+SMOOTHING_LADDER_PX = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
+
+
+SETTLED_CHANGE = 1e-3  # a step of the ladder that changes the length by less has settled
+
+
+def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, rectification) -> float:
+    """The lightest smoothing length at which the thread's length has settled.
+
+    Along `SMOOTHING_LADDER_PX` the 3D length first falls quickly as the smoothing grows (noise
+    wiggles go), then levels off, then falls again, slowly, as true bends start to shrink. The
+    first length of the ladder whose next step changes it by less than `SETTLED_CHANGE` (0.1 %)
+    is where the noise is gone and the bias not yet begun; if none does, the flattest step.
+    Exact data settle at once (the lightest smoothing); noisy data, correlated noise too,
+    further along.
+    """
+    lengths = np.array([
+        polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification)) for h in SMOOTHING_LADDER_PX
+    ])
+    change = np.abs(np.diff(lengths)) / np.maximum(lengths[1:], 1e-12)
+    settled = np.flatnonzero(change < SETTLED_CHANGE)
+    k = int(settled[0]) if len(settled) else int(np.argmin(change))
+    return SMOOTHING_LADDER_PX[k]
+
+
+def _curve(uvd: np.ndarray, params: ReconstructParams, rectification):
     """The fitted curve through the matches in disparity space: (fit at the matches, dense)."""
-    t = _chord_parameter(uvd)
+    t = curve_parameter(uvd)
     n = len(uvd)
     dense_t = np.linspace(0.0, t[-1], max(int(np.ceil(t[-1] / params.resample_px)) + 1, n))
     if params.polyline:
         return uvd, np.column_stack([np.interp(dense_t, t, uvd[:, k]) for k in range(3)])
     if params.smoothing and n >= 5:
-        splines = [_fit_coordinate(t, uvd[:, k], params.noise_px) for k in range(3)]
-        fitted = np.column_stack([sp(t) for sp in splines])
-        dense = np.column_stack([sp(dense_t) for sp in splines])
-        return fitted, dense
+        if params.noise_px is not None:
+            spline = _spline_for_noise(t, uvd, params.noise_px)
+        else:
+            h = params.smoothing_px
+            if h == "auto":
+                h = auto_smoothing_px(t, uvd, dense_t, rectification)
+            spline = smoothing_spline(t, uvd, float(h))
+        return spline(t), spline(dense_t)
     spline = make_interp_spline(t, uvd, k=min(3, n - 1))
     return uvd, spline(dense_t)
 
@@ -189,7 +278,7 @@ def reconstruct(
             stage=STAGE,
         )
 
-    fitted, dense = _curve(uvd, params)
+    fitted, dense = _curve(uvd, params, rectification)
     points = rectification.rectified_to_left_camera(triangulate(fitted, rectification))
     dense_mm = triangulate(dense, rectification)  # a rotation keeps lengths: stay rectified
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(dense_mm)) and np.all(dense_mm[:, 2] > 0)):

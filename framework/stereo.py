@@ -115,8 +115,9 @@ class Rectification:
     @classmethod
     def _compute(cls, calib: Calibration, alpha: float, size: tuple[int, int]) -> Rectification:
         K1, K2 = _scaled_intrinsics(calib, size)
+        D1, D2 = calib.D1, calib.D2
         R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
-            K1, calib.D1, K2, calib.D2, size, calib.R, calib.T,
+            K1, D1, K2, D2, size, calib.R, calib.T,
             flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha, newImageSize=size,
         )
         if abs(P2[1, 3]) > abs(P2[0, 3]):
@@ -124,6 +125,18 @@ class Rectification:
                 "calibration: the cameras are stacked vertically; suturekit needs a side-by-side "
                 "(horizontal baseline) stereo rig"
             )
+        if alpha >= 0:
+            # OpenCV finds the rectified view's extent by undistorting a few border points and
+            # fails where the distortion model does not invert there (a negative or tiny focal
+            # length on strongly distorted or converged rigs); we size it on many checked points.
+            K_rect, roi1, roi2 = _rectified_camera((K1, K2), (D1, D2), (R1, R2), size, alpha)
+            tx = P2[0, 3] / P2[0, 0]  # the rectified baseline (negative: right camera on the right)
+            P1 = np.column_stack([K_rect, np.zeros(3)])
+            P2 = np.column_stack([K_rect, K_rect @ np.array([tx, 0.0, 0.0])])
+            f, cx, cy = K_rect[0, 0], K_rect[0, 2], K_rect[1, 2]
+            Q = np.array([[1.0, 0, 0, -cx], [0, 1.0, 0, -cy], [0, 0, 0, f], [0, 0, -1.0 / tx, 0]])
+        if not P1[0, 0] > 0:
+            raise UsageError("calibration: rectification failed (no positive focal length); check the calibration")
         return cls(
             calibration=calib, size=size, alpha=alpha,
             R1=R1, R2=R2, P1=P1, P2=P2, Q=Q,
@@ -224,6 +237,70 @@ def _scaled_intrinsics(calib: Calibration, size: tuple[int, int]) -> tuple[np.nd
     # Pixel centres: x_new + 0.5 = s * (x_old + 0.5).
     scale = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
     return scale @ calib.K1, scale @ calib.K2
+
+
+def _border_rays(K: np.ndarray, D: np.ndarray, R: np.ndarray, size: tuple[int, int], per_edge: int = 64):
+    """The original image's border, edge by edge (top, bottom, left, right), as normalised
+    coordinates in the rectified camera; points where the distortion does not invert (their
+    round trip misses by more than half a pixel) are dropped."""
+    w, h = size
+    t = np.linspace(0.0, 1.0, per_edge)
+    edges = {
+        "top": np.column_stack([t * (w - 1), np.zeros_like(t)]),
+        "bottom": np.column_stack([t * (w - 1), np.full_like(t, h - 1.0)]),
+        "left": np.column_stack([np.zeros_like(t), t * (h - 1)]),
+        "right": np.column_stack([np.full_like(t, w - 1.0), t * (h - 1)]),
+    }
+    out = {}
+    for name, px in edges.items():
+        rect = cv2.undistortPoints(px.reshape(-1, 1, 2), K, D, R=R, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+        rays = np.column_stack([rect, np.ones(len(rect))]) @ R  # back into the original camera
+        ok = rays[:, 2] > 0
+        back = np.full_like(px, np.inf)
+        if ok.any():
+            proj, _ = cv2.projectPoints(rays[ok].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+            back[ok] = proj.reshape(-1, 2)
+        good = np.all(np.isfinite(rect), axis=1) & (np.linalg.norm(back - px, axis=1) < 0.5)
+        out[name] = rect[good]
+    return out
+
+
+def _rectified_camera(Ks, Ds, Rs, size: tuple[int, int], alpha: float):
+    """The shared rectified camera matrix for free scaling ``alpha`` (cv2.stereoRectify's
+    meaning), and each view's valid pixel rectangle (x, y, w, h).
+
+    alpha = 1: the smallest zoom that keeps every original pixel of both views in the image;
+    alpha = 0: the largest that shows only valid pixels of both; in between, linear (focal
+    length and centre), as OpenCV does. Square pixels; one principal point for both views.
+    """
+    w, h = size
+    outer, inner = [], []
+    for K, D, R in zip(Ks, Ds, Rs):
+        b = _border_rays(K, D, R, size)
+        if any(len(b[e]) < 2 for e in b):
+            raise UsageError("calibration: the lens distortion does not invert along the image border; check D1/D2")
+        every = np.concatenate(list(b.values()))
+        outer.append((every[:, 0].min(), every[:, 1].min(), every[:, 0].max(), every[:, 1].max()))
+        inner.append((b["left"][:, 0].max(), b["top"][:, 1].max(), b["right"][:, 0].min(), b["bottom"][:, 1].min()))
+    outer, inner = np.array(outer), np.array(inner)
+    out_box = np.array([outer[:, 0].min(), outer[:, 1].min(), outer[:, 2].max(), outer[:, 3].max()])
+    in_box = np.array([inner[:, 0].max(), inner[:, 1].max(), inner[:, 2].min(), inner[:, 3].min()])
+    if not (in_box[2] > in_box[0] and in_box[3] > in_box[1]):
+        in_box = out_box  # the views do not overlap in a rectangle: fall back to keeping all
+    # Focal lengths (pixels per unit of normalised coordinate) that fit each box to the image.
+    f_out = min((w - 1) / (out_box[2] - out_box[0]), (h - 1) / (out_box[3] - out_box[1]))
+    f_in = max((w - 1) / (in_box[2] - in_box[0]), (h - 1) / (in_box[3] - in_box[1]))
+    f = (1.0 - alpha) * f_in + alpha * f_out
+    centre = (1.0 - alpha) * 0.5 * (in_box[:2] + in_box[2:]) + alpha * 0.5 * (out_box[:2] + out_box[2:])
+    cx, cy = (w - 1) / 2.0 - f * centre[0], (h - 1) / 2.0 - f * centre[1]
+    K_rect = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    rois = []
+    for box in inner:
+        x0, y0 = np.floor(f * box[0] + cx), np.floor(f * box[1] + cy)
+        x1, y1 = np.ceil(f * box[2] + cx), np.ceil(f * box[3] + cy)
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        rois.append((int(x0), int(y0), int(max(x1 - x0, 0)), int(max(y1 - y0, 0))))
+    return K_rect, rois[0], rois[1]
 
 
 def clear_cache() -> None:

@@ -15,9 +15,11 @@ robust where plain row matching fails:
 2. **Nearly horizontal stretches.** Where the thread runs along the rows (``|dy/ds|`` below
    ``horizontal_slope`` in either view) a row meets it at a grazing angle and a tiny row error
    moves the crossing far along x. Such points are not row matched; their disparity is
-   interpolated along the left arc length from the well-conditioned matches on either side.
-3. **The ends.** The tip and the end pair with each other when their rows agree, which anchors
-   the disparity at the ends of the thread.
+   interpolated along the left arc length from the well-conditioned matches on either side,
+   then pulled towards the grazing crossings there as far as the centrelines' noise (measured
+   on the good matches) lets them be trusted: fully for clean centrelines, hardly for noisy.
+3. **The ends.** The tip and the end pair with each other when their rows agree (and their
+   disparity fits the nearest row match), which anchors the disparity at the ends of the thread.
 
 Matched right points are returned on the same row as their left points, so eq. 23 applies
 directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
@@ -29,7 +31,6 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field
-from scipy.interpolate import PchipInterpolator
 
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Matcher, Params, StageContext
@@ -67,14 +68,93 @@ def _empty() -> MatchedPoints:
     return MatchedPoints(np.empty((0, 2)), np.empty((0, 2)), np.empty(0, dtype=bool))
 
 
-def _interpolate_disparity(s: np.ndarray, known_s: np.ndarray, known_d: np.ndarray) -> np.ndarray:
-    """Disparity at arc lengths ``s`` from known ones: shape-preserving cubic (PCHIP) inside,
-    which follows a curving disparity profile across a long gap better than straight lines
-    and never overshoots; constant beyond the first and last known values."""
-    if len(known_s) < 3:
-        return np.interp(s, known_s, known_d)
-    inside = PchipInterpolator(known_s, known_d, extrapolate=False)(np.clip(s, known_s[0], known_s[-1]))
-    return inside
+def _side_slope(known_s: np.ndarray, known_d: np.ndarray, lo: float, hi: float, at: float) -> float | None:
+    """The slope dd/ds at ``at`` of a least-squares parabola through the known disparities with
+    lo <= s <= hi (a parabola, so that a curving profile does not bias the slope). None unless
+    they cover most of the window with enough points: a slope from a few noisy points close
+    together would swing the curve across the whole gap."""
+    inside = (known_s >= lo) & (known_s <= hi)
+    if inside.sum() < 6 or np.ptp(known_s[inside]) < 0.75 * (hi - lo):
+        return None
+    x = known_s[inside] - at
+    _, slope_at, _ = np.polyfit(x, known_d[inside], 2)
+    return float(slope_at)
+
+
+def _interpolate_disparity(
+    s: np.ndarray, known_s: np.ndarray, known_d: np.ndarray, window: float, max_slope: float
+) -> np.ndarray:
+    """Disparity at arc lengths ``s`` across the gaps between known ones.
+
+    Across each gap a cubic Hermite curve joins the known values at its ends, with end slopes
+    from parabolas fitted (least squares) to the known disparities within ``window`` on each side: a curving
+    disparity profile is followed across a long gap, and the slopes are not thrown off by one
+    noisy or corner-cut step the way a spline's or PCHIP's one-step differences are. Without
+    enough support on a side, that side's slope is the gap's chord (a straight line); a slope of
+    the opposite sign to the chord becomes the chord too (no overshoot), and none exceeds
+    ``max_slope``. Constant beyond the first and last known values.
+    """
+    out = np.interp(s, known_s, known_d)  # linear: the fallback, and the ends
+    gap = np.searchsorted(known_s, s, side="right") - 1
+    inside = (gap >= 0) & (gap < len(known_s) - 1)
+    for g in np.unique(gap[inside]):
+        s0, s1, d0, d1 = known_s[g], known_s[g + 1], known_d[g], known_d[g + 1]
+        width = s1 - s0
+        chord = (d1 - d0) / width
+        m0 = _side_slope(known_s, known_d, s0 - window, s0, s0)
+        m1 = _side_slope(known_s, known_d, s1, s1 + window, s1)
+        m0 = chord if m0 is None or m0 * chord < 0 else float(np.clip(m0, -max_slope, max_slope))
+        m1 = chord if m1 is None or m1 * chord < 0 else float(np.clip(m1, -max_slope, max_slope))
+        here = inside & (gap == g)
+        t = (s[here] - s0) / width
+        h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2
+        out[here] = h00 * d0 + h10 * width * m0 + h01 * d1 + h11 * width * m1
+    return out
+
+
+def _row_noise(s: np.ndarray, d: np.ndarray, slope: np.ndarray) -> float:
+    """The centrelines' noise in rows (px) implied by the row matches: a row error e moves a
+    crossing by e / slope, so the matched disparities' jitter (a robust second-difference
+    estimate) times the typical slope."""
+    if len(d) < 5:
+        return np.inf
+    order = np.argsort(s)
+    d = d[order]
+    second = d[:-2] - 2.0 * d[1:-1] + d[2:]
+    jitter = 1.4826 * np.median(np.abs(second)) / np.sqrt(6.0)
+    return float(jitter * np.median(slope))
+
+
+def _refine_with_weak_crossings(disparity, interpolated, weak_crossings, row_noise: float, prior_px: float):
+    """Pull interpolated disparities towards the grazing row crossings there, as far as they
+    can be trusted.
+
+    A grazing crossing (slope below the threshold) is exact for exact centrelines but moves by
+    row_noise / slope with noisy ones. Each interpolated point with such a crossing (the one
+    nearest the interpolation) takes the shrinkage estimate
+    ``d_I + r * prior^2 / (prior^2 + (row_noise / slope)^2)`` of its residual r: all of it when
+    the centrelines are clean, almost none when they are noisy. Residuals beyond three standard
+    deviations are ignored (another part of the thread)."""
+    rows, d_weak, slope = weak_crossings
+    if len(rows) == 0 or not np.isfinite(row_noise):
+        return disparity
+    on_interpolated = interpolated[rows]
+    rows, d_weak, slope = rows[on_interpolated], d_weak[on_interpolated], slope[on_interpolated]
+    if len(rows) == 0:
+        return disparity
+    residual = d_weak - disparity[rows]
+    spread = row_noise / np.maximum(slope, 1e-3)
+    variance = prior_px**2 + spread**2
+    ok = np.abs(residual) <= 3.0 * np.sqrt(variance)
+    rows, residual, variance, spread = rows[ok], residual[ok], variance[ok], spread[ok]
+    # One crossing per point: the one closest to the interpolation.
+    order = np.lexsort((np.abs(residual), rows))
+    rows, residual, spread = rows[order], residual[order], spread[order]
+    first = np.concatenate([[True], rows[1:] != rows[:-1]])
+    rows, residual, spread = rows[first], residual[first], spread[first]
+    out = disparity.copy()
+    out[rows] += residual * prior_px**2 / (prior_px**2 + spread**2)
+    return out
 
 
 def _merge_close_crossings(row_idx, x, s, merge_px):
@@ -155,14 +235,16 @@ def match_interpolated(
     keypoints: int | Literal["all"] = "all",
     spacing_px: float | None = None,
     horizontal_slope: float = 0.2,
-    slope_window_px: float = 3.0,
+    slope_window_px: float = 6.0,
+    max_slope_ratio: float = 3.0,
     merge_px: float = 2.0,
     max_arc_gap: float = 0.5,
     max_disparity_step_px: float = 3.0,
-    max_disparity_slope: float = 2.0,
+    max_disparity_slope: float = 1.0,
     anchor_ends: bool = True,
     end_row_tolerance_px: float = 3.0,
     max_extrapolation_px: float = 30.0,
+    interpolation_error_px: float = 1.0,
 ) -> MatchedPoints:
     """Pair points of two rectified centrelines (tip to end) by sub-pixel row crossings.
 
@@ -186,11 +268,25 @@ def match_interpolated(
     row_idx, x, s_right = row_crossings(R, arc_right, points[:, 1])
     if len(row_idx):
         row_idx, x, s_right = _merge_close_crossings(row_idx, x, s_right, merge_px)
-    left_steep = vertical_slope(L, arc_left, s_left, slope_window_px) >= horizontal_slope
-    right_steep = vertical_slope(R, arc_right, s_right, slope_window_px) >= horizontal_slope
+    # A 3D point has the same row in both views, so the row profile y along the thread is the
+    # same in both: dy/ds has the same sign at partners and a similar size (the views' arc
+    # speeds differ by foreshortening only). A crossing that disagrees is another part of the
+    # thread, or noise on a flat stretch.
+    left_slope = vertical_slope(L, arc_left, s_left, slope_window_px)[row_idx]
+    right_slope = vertical_slope(R, arc_right, s_right, slope_window_px)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs(left_slope / right_slope)
+    steep = (np.abs(left_slope) >= horizontal_slope) & (np.abs(right_slope) >= horizontal_slope)
+    alike = (left_slope * right_slope > 0) & (ratio <= max_slope_ratio) & (ratio >= 1.0 / max_slope_ratio)
     arc_gap = np.abs(s_right / total_right - s_left[row_idx] / total_left)
-    usable = left_steep[row_idx] & right_steep & (arc_gap <= max_arc_gap)
+    plausible = alike & (arc_gap <= max_arc_gap)
+    weak = plausible & ~steep  # grazing crossings: kept aside to refine the interpolation
+    weak_crossings = (row_idx[weak], points[row_idx[weak], 0] - x[weak],
+                      np.minimum(np.abs(left_slope[weak]), np.abs(right_slope[weak])))
+    matched_slope = np.minimum(np.abs(left_slope), np.abs(right_slope))
+    usable = steep & plausible
     row_idx, x, s_right, arc_gap = row_idx[usable], x[usable], s_right[usable], arc_gap[usable]
+    matched_slope = matched_slope[usable]
 
     candidate_disparity = points[row_idx, 0] - x
     chain = ordered_chain(
@@ -202,21 +298,30 @@ def match_interpolated(
     matched[row_idx[chain]] = True
     disparity[row_idx[chain]] = candidate_disparity[chain]
 
-    # Known disparities along the left arc: the row matches, plus the ends when they agree.
-    known_s, known_d = list(s_left[matched]), list(disparity[matched])
+    # The ends pair with each other when their rows agree and their disparity fits the nearest
+    # row match (when the tracers stopped at different places, the ends do not correspond).
     if anchor_ends:
-        for i, j in ((0, 0), (-1, -1)):
-            if not matched[i] and abs(L[i, 1] - R[j, 1]) <= end_row_tolerance_px:
-                known_s.append(s_left[i])
-                known_d.append(L[i, 0] - R[j, 0])
-    if not known_s:
+        for i, j in ((0, 0), (len(points) - 1, len(R) - 1)):
+            if matched[i] or abs(points[i, 1] - R[j, 1]) > end_row_tolerance_px:
+                continue
+            d_end = points[i, 0] - R[j, 0]  # points[0], points[-1] are the left tip and end
+            if matched.any():
+                nearest = np.flatnonzero(matched)[np.argmin(np.abs(s_left[matched] - s_left[i]))]
+                allowed = max_disparity_step_px + max_disparity_slope * abs(s_left[i] - s_left[nearest])
+                if abs(d_end - disparity[nearest]) > allowed:
+                    continue
+            matched[i], disparity[i] = True, d_end
+    known_s, known_d = s_left[matched], disparity[matched]
+    if len(known_s) == 0:
         return _empty()
-    known_s, first = np.unique(np.asarray(known_s), return_index=True)  # sorted, distinct
-    known_d = np.asarray(known_d)[first]
 
     reachable = (s_left >= known_s[0] - max_extrapolation_px) & (s_left <= known_s[-1] + max_extrapolation_px)
     interpolated = ~matched & reachable
-    disparity[interpolated] = _interpolate_disparity(s_left[interpolated], known_s, known_d)
+    disparity[interpolated] = _interpolate_disparity(
+        s_left[interpolated], known_s, known_d, 3.0 * slope_window_px, max_disparity_slope
+    )
+    row_noise = _row_noise(s_left[row_idx[chain]], candidate_disparity[chain], matched_slope[chain])
+    disparity = _refine_with_weak_crossings(disparity, interpolated, weak_crossings, row_noise, interpolation_error_px)
     keep = matched | interpolated
     left_out = points[keep]
     right_out = np.column_stack([left_out[:, 0] - disparity[keep], left_out[:, 1]])
@@ -234,7 +339,10 @@ class InterpolatedParams(Params):
         0.2, ge=0, lt=1, description="|dy/ds| below which the thread counts as running along the rows: no row match there, the disparity is interpolated along the arc"
     )
     slope_window_px: float = Field(
-        3.0, gt=0, le=50, description="half-length of the chord (pixels of arc) that measures the local slope"
+        6.0, gt=0, le=50, description="half-length of the chord (pixels of arc) that measures the local slope"
+    )
+    max_slope_ratio: float = Field(
+        3.0, ge=1, description="a crossing pairs only if the two views' dy/ds have the same sign and differ by at most this factor"
     )
     merge_px: float = Field(
         2.0, ge=0, le=50, description="crossings of one row closer than this along the right arc count as one (jagged centrelines)"
@@ -246,11 +354,14 @@ class InterpolatedParams(Params):
         3.0, gt=0, description="consecutive matches may differ in disparity by this much plus max_disparity_slope per pixel of arc between them"
     )
     max_disparity_slope: float = Field(
-        2.0, ge=0, description="the largest rate of change of disparity along the left arc (px per px); 2 allows a thread about 80 degrees out of the image plane at b/Z = 0.3"
+        1.0, ge=0, description="the largest rate of change of disparity along the left arc (px per px); 1 allows a thread about 73 degrees out of the image plane at b/Z = 0.3"
     )
     anchor_ends: bool = Field(True, description="pair the tips and the ends with each other when their rows agree")
     end_row_tolerance_px: float = Field(
         3.0, ge=0, description="the ends pair only if their rows differ by at most this"
+    )
+    interpolation_error_px: float = Field(
+        1.0, gt=0, description="the typical error of an interpolated disparity (px): how far grazing row crossings may pull it, against their own noise"
     )
     max_extrapolation_px: float = Field(
         30.0, ge=0, description="interpolated disparities reach at most this far (arc pixels) beyond the first and last known ones"
@@ -269,10 +380,10 @@ class Interpolated(Matcher):
         result = match_interpolated(
             centerline["left"], centerline["right"],
             keypoints=p.keypoints, spacing_px=p.spacing_px, horizontal_slope=p.horizontal_slope,
-            slope_window_px=p.slope_window_px, merge_px=p.merge_px, max_arc_gap=p.max_arc_gap,
+            slope_window_px=p.slope_window_px, max_slope_ratio=p.max_slope_ratio, merge_px=p.merge_px, max_arc_gap=p.max_arc_gap,
             max_disparity_step_px=p.max_disparity_step_px, max_disparity_slope=p.max_disparity_slope,
             anchor_ends=p.anchor_ends, end_row_tolerance_px=p.end_row_tolerance_px,
-            max_extrapolation_px=p.max_extrapolation_px,
+            max_extrapolation_px=p.max_extrapolation_px, interpolation_error_px=p.interpolation_error_px,
         )
         if len(result.left) < 2:
             raise ReconstructionError(

@@ -44,7 +44,7 @@ def resample_by_spacing(points: np.ndarray, spacing: float) -> tuple[np.ndarray,
 
 
 def vertical_slope(points: np.ndarray, arc: np.ndarray, s: np.ndarray, window: float) -> np.ndarray:
-    """|dy/ds| at arc lengths ``s``: the chord from ``s - window`` to ``s + window``.
+    """dy/ds at arc lengths ``s``, signed (tip to end): the chord from ``s - window`` to ``s + window``.
 
     The sine of the thread's angle to the image rows; near 0 where it runs horizontally, where a
     row meets it at a grazing angle and row matching is ill-conditioned. A chord over a window
@@ -55,7 +55,7 @@ def vertical_slope(points: np.ndarray, arc: np.ndarray, s: np.ndarray, window: f
     chord = hi - lo
     length = np.linalg.norm(chord, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        slope = np.abs(chord[:, 1]) / length
+        slope = chord[:, 1] / length
     return np.where(length > 0, slope, 0.0)
 
 
