@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from .ablation import Ablation, cached_row, run_task, task_key
-from .io import write_json_atomic
+from .io import json_data, write_json_atomic
 
 
 def run_ablation(
@@ -41,7 +41,8 @@ def run_ablation(
         bar = tqdm(total=len(todo), desc="ablate", unit="run")
 
     def finish(vi: int, si: int, key: str, row: dict[str, Any]) -> None:
-        row = {"variant": ablation.variants[vi].name, **row}
+        # exactly what the cache holds, so a resumed run's rows equal an uninterrupted one's
+        row = json_data({"variant": ablation.variants[vi].name, **row})
         write_json_atomic(cache / f"{key}.json", row)
         rows[(vi, si)] = row
         if bar is not None:

@@ -92,6 +92,11 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def json_data(obj: Any) -> Any:
+    """``obj`` as it reads back from the JSON this module writes (NaN -> None, arrays -> lists)."""
+    return json.loads(json.dumps(_finite(obj), default=_json_default, allow_nan=False))
+
+
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()

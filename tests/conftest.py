@@ -45,3 +45,13 @@ def fake_pipeline(tmp_path):
     path = tmp_path / "fake.toml"
     path.write_text(PIPELINE_TOML)
     return path
+
+
+@pytest.fixture(scope="session")
+def scene_set(tmp_path_factory):
+    """Three synthetic scenes (light, dark, tissue; 1280x720) shared by the slower tests."""
+    from suturekit.framework.synth import generate_dataset
+
+    out = tmp_path_factory.mktemp("scenes")
+    generate_dataset(out, 3, seed=11, scenarios=["light", "dark", "tissue"])
+    return out

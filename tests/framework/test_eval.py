@@ -1,0 +1,34 @@
+"""``suturekit eval``: every scene scored, failures recorded, the report written."""
+from __future__ import annotations
+
+import json
+
+from suturekit.framework.cli import main
+
+
+def test_eval_scores_every_scene(scene_set, tmp_path, capsys):
+    out = tmp_path / "ev"
+    code = main(["eval", "--data", str(scene_set), "--oracle-tip", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0 and "| overall | 3 |" in printed
+    payload = json.loads((out / "eval.json").read_text())
+    assert payload["oracle_tip"] and payload["pipeline"] == "paper" and len(payload["rows"]) == 3
+    assert set(payload["summary"]["scenarios"]) == {"light", "dark", "tissue"}
+    ok = [r for r in payload["rows"] if r["exit_status"] == 0]
+    for row in ok:
+        # the oracle tip is the truth tip, mapped to rectified pixels and back
+        assert row["tip_error_px"] < 0.05
+        assert row["length_error_pct"] >= 0 and row["centerline_error_px"] >= 0
+    for row in payload["rows"]:
+        assert row["exit_status"] in (0, 1) and (row["exit_status"] == 0) == ("error" not in row)
+    assert (out / "eval.md").read_text().startswith("# paper on ")
+    assert (out / "length_error.png").stat().st_size > 1000
+
+
+def test_eval_bad_data_folder(tmp_path, capsys):
+    code = main(["eval", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "no such scene folder" in err[0]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["eval", "--data", str(empty)]) == 2
