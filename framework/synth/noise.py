@@ -47,18 +47,22 @@ def fractal_noise(rng: np.random.Generator, shape: tuple[int, int], cell: float,
 def stretched_noise(rng: np.random.Generator, shape: tuple[int, int], cell_along: float,
                     cell_across: float, angle: float) -> np.ndarray:
     """Anisotropic noise: streaks ``cell_along`` long and ``cell_across`` wide along ``angle``
-    (radians, from the column axis towards the row axis). Used for muscle fibres and fat."""
+    (radians, from the column axis towards the row axis). Used for muscle fibres and fat.
+
+    One bicubic warp of a small Gaussian lattice: output pixel ``p`` reads the lattice at
+    ``(p . e_along / cell_along, p . e_across / cell_across)``.
+    """
     rows, cols = shape
-    side = int(np.ceil(np.hypot(rows, cols))) + 4
-    base_rows = max(2, int(np.ceil(side / max(cell_across, 1.0))) + 4)
-    base_cols = max(2, int(np.ceil(side / max(cell_along, 1.0))) + 4)
-    lattice = rng.standard_normal((base_rows, base_cols)).astype(np.float32)
-    canvas = cv2.resize(lattice, (side, side), interpolation=cv2.INTER_CUBIC)
-    centre = (side / 2.0, side / 2.0)
-    M = cv2.getRotationMatrix2D(centre, -np.degrees(angle), 1.0)
-    M[0, 2] += cols / 2.0 - centre[0]
-    M[1, 2] += rows / 2.0 - centre[1]
-    return cv2.warpAffine(canvas, M, (cols, rows), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    cell_along, cell_across = max(float(cell_along), 1.0), max(float(cell_across), 1.0)
+    c, s = np.cos(angle), np.sin(angle)
+    along = np.array([c, s]) / cell_along
+    across = np.array([-s, c]) / cell_across
+    corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float)
+    a, b = corners @ along, corners @ across
+    lattice = rng.standard_normal((int(np.ceil(b.max() - b.min())) + 6, int(np.ceil(a.max() - a.min())) + 6)).astype(np.float32)
+    M = np.array([[along[0], along[1], 2.5 - a.min()], [across[0], across[1], 2.5 - b.min()]])
+    return cv2.warpAffine(lattice, M, (cols, rows), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REFLECT)
 
 
 def smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:

@@ -33,6 +33,7 @@ FRAME_MARGIN_PX = 20  # at 1280x720 and above; scaled down for smaller images
 TIP_BOX_SIZE = (640, 480)
 TIP_BOX_SIDE = 32  # the paper's label: a 32 px square at 640x480 (Sec. V-A)
 _SCENE_ATTEMPTS = 40
+TEXEL_PX = 1.25  # texel size in pixels at the working distance (the lens blur hides the rest)
 _FIT_ITERATIONS = 16
 
 
@@ -203,26 +204,33 @@ def _material(style: Style, look: Look, rng: np.random.Generator, grid, entry_uv
     raise ValueError(f"unknown background recipe {kind!r}")
 
 
-def _footprint(rig: StereoRig, tissue_to_left, rays: dict, w_range: tuple[float, float], margin_mm: float):
-    """Bounding box (u0, v0, u1, v1) of what the cameras can see of the surface."""
+def _footprint(rig: StereoRig, tissue_to_left, rays: dict, heightfield: Heightfield, w_guess: float) -> np.ndarray:
+    """(N, 2) tissue-plane points outlining what the cameras see of the surface: where the
+    border rays of both images meet it (first at a guessed height, then at the lowest and
+    highest height found in that region)."""
     A, b = tissue_to_left
-    us, vs = [], []
+    origins, directions = [], []
     for name, view in rig.views().items():
         r = rays[name]
-        border = np.concatenate([r[0, :], r[-1, :], r[:, 0], r[:, -1]]).astype(np.float64)
-        dirs_cam = np.concatenate([border, np.ones((len(border), 1))], axis=1)
+        step = max(1, min(r.shape[:2]) // 64)
+        border = np.concatenate([r[0, ::step], r[-1, ::step], r[::step, 0], r[::step, -1], r[-1:, -1]]).astype(np.float64)
         M = view.R @ A
-        m = view.R @ b + view.t
-        origin = -M.T @ m
-        dirs = dirs_cam @ M  # (M^T d) for each row
-        for w in w_range:
-            t = (w - origin[2]) / dirs[:, 2]
-            t = np.where(t > 0, t, np.nan)
-            us.append(origin[0] + t * dirs[:, 0])
-            vs.append(origin[1] + t * dirs[:, 1])
-    u = np.concatenate(us)
-    v = np.concatenate(vs)
-    return (np.nanmin(u) - margin_mm, np.nanmin(v) - margin_mm, np.nanmax(u) + margin_mm, np.nanmax(v) + margin_mm)
+        origin = -M.T @ (view.R @ b + view.t)
+        dirs = np.concatenate([border, np.ones((len(border), 1))], axis=1) @ M  # rows: M^T d
+        origins.append(np.broadcast_to(origin, dirs.shape))
+        directions.append(dirs)
+    origin = np.concatenate(origins)
+    dirs = np.concatenate(directions)
+
+    def meet(w: float) -> np.ndarray:
+        t = (w - origin[:, 2]) / dirs[:, 2]
+        return (origin + np.maximum(t, 0.0)[:, None] * dirs)[:, :2]
+
+    first = meet(w_guess)
+    lo, hi = first.min(axis=0), first.max(axis=0)
+    uu, vv = np.meshgrid(np.linspace(lo[0], hi[0], 48), np.linspace(lo[1], hi[1], 48))
+    heights = heightfield.height(uu, vv)
+    return np.concatenate([meet(float(heights.min()) - 0.5), meet(float(heights.max()) + 0.5)])
 
 
 def _tip_box(tip: np.ndarray, size: tuple[int, int]) -> list[float]:
@@ -342,15 +350,14 @@ def render_layout(layout: Layout) -> Scene:
     A, b = layout.tissue_to_left
     rays = {name: view.normalized_rays() for name, view in rig.views().items()}
 
-    # surface grids over what the cameras see
-    relief = float(np.abs(heightfield.amplitudes).sum())
-    w_mid = float(thread.truth_points[:, 2].mean())
-    bounds = _footprint(rig, (A, b), rays, (w_mid - 2 * relief - 5, w_mid + 2 * relief + 5), 5.0)
-    height_grid = grid_over(bounds, max(0.25, max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 600), 1200)
+    # surface grids over what the cameras see, turned to the left image's axes
+    outline = _footprint(rig, (A, b), rays, heightfield, float(thread.truth_points[:, 2].mean()))
+    angle = float(np.arctan2(A[0, 1], A[0, 0]))  # the image x axis on the tissue plane
+    height_grid = grid_over(outline, angle, 0.25, 800, margin=3.0)
     mesh_u, mesh_v = height_grid.mesh()
     heights = heightfield.height(mesh_u, mesh_v).astype(np.float32)
     slopes = tuple(g.astype(np.float32) for g in heightfield.gradient(mesh_u, mesh_v))
-    texture_grid = grid_over(bounds, layout.mm_per_px, 3200)
+    texture_grid = grid_over(outline, angle, TEXEL_PX * layout.mm_per_px, 3200, margin=1.0)
     entry = thread.truth_points[-1]
     material = _material(style, look, texture_rng, texture_grid, entry[:2])
     into = thread.truth_points[-1, :2] - thread.truth_points[-8, :2]

@@ -25,6 +25,20 @@ def median_luminance(radiance: np.ndarray) -> float:
     return float(np.median(sub @ np.array([0.0722, 0.7152, 0.2126])))
 
 
+def _smooth_chroma(bgr: np.ndarray, sigma: float = 1.0) -> np.ndarray:
+    """What a camera's ISP does after bilinear demosaicing: blur the colour differences (not
+    the brightness), which tames the colour zippering along thin high-contrast lines."""
+    b, g, r = (c.astype(np.float32) for c in cv2.split(bgr))
+    luma = 0.25 * b + 0.5 * g + 0.25 * r
+    blue = cv2.GaussianBlur(b - luma, (0, 0), sigma)
+    red = cv2.GaussianBlur(r - luma, (0, 0), sigma)
+    b = luma + blue
+    r = luma + red
+    g = 2.0 * luma - 0.5 * (b + r)
+    out = cv2.merge([b, g, r])
+    return np.clip(out + 0.5, 0, _LINEAR_LEVELS - 1).astype(np.uint16)
+
+
 def develop(radiance: np.ndarray, rays: np.ndarray, look: Look, gain: float, rng: np.random.Generator) -> np.ndarray:
     """(H, W, 3) uint8 BGR image from linear radiance: ``gain`` sets the exposure."""
     image = radiance * np.float32(gain)
@@ -47,7 +61,7 @@ def develop(radiance: np.ndarray, rays: np.ndarray, look: Look, gain: float, rng
             sigma = np.sqrt(np.maximum(mosaic, 0.0) * np.float32(shot) + np.float32(look.read_noise ** 2))
             mosaic += sigma * rng.standard_normal(mosaic.shape, dtype=np.float32)
         levels = np.clip(mosaic * (_LINEAR_LEVELS - 1) + 0.5, 0, _LINEAR_LEVELS - 1).astype(np.uint16)
-        linear = cv2.cvtColor(levels, cv2.COLOR_BayerBG2BGR)
+        linear = _smooth_chroma(cv2.cvtColor(levels, cv2.COLOR_BayerBG2BGR_EA), 1.5)
     else:
         if noisy:
             sigma = np.sqrt(np.maximum(image, 0.0) * np.float32(shot) + np.float32(look.read_noise ** 2))

@@ -48,10 +48,15 @@ def _pts(points_tex: np.ndarray) -> np.ndarray:
 
 
 def _blend(albedo: np.ndarray, mask: np.ndarray, colour: np.ndarray, opacity: float = 1.0) -> None:
-    """In place: ``albedo = albedo (1 - a) + colour a`` with ``a = opacity * mask``."""
-    a = (mask * np.float32(opacity))[..., None]
-    albedo *= 1.0 - a
-    albedo += a * colour
+    """In place: ``albedo = albedo (1 - a) + colour a`` with ``a = opacity * mask``; only
+    where the mask is non-zero (most layers cover a small part of the surface)."""
+    flat_mask = mask.reshape(-1)
+    where = np.flatnonzero(flat_mask > 1e-4)
+    if where.size == 0:
+        return
+    flat = albedo.reshape(-1, 3)
+    a = (flat_mask[where] * np.float32(opacity))[:, None]
+    flat[where] += a * (np.asarray(colour, np.float32) - flat[where])
 
 
 def _random_walk(rng: np.random.Generator, start: np.ndarray, heading: float, length: float, step: float,
@@ -199,7 +204,7 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
         offset = rng.uniform(-3, 3, 2)
         start = entry_uv + offset - 0.5 * length * np.array([np.cos(heading), np.sin(heading)])
         cut = _random_walk(rng, start, heading, length, 0.3, 0.02)
-        cut_tex = (cut - np.asarray(grid.origin)) * px
+        cut_tex = grid.to_local(cut)
         width = rng.uniform(0.25, 0.6) * px
         lips = cv2.GaussianBlur(_draw_curves(shape, [cut_tex], [3 * width]), (0, 0), width)
         core = _draw_curves(shape, [cut_tex], [width])
@@ -208,7 +213,7 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
         bump += lips * np.float32(0.12) - core * np.float32(0.2)
     holes = int(rng.integers(0, 7))
     if holes:
-        centres = (rng.uniform(-25, 25, (holes, 2)) + entry_uv - np.asarray(grid.origin)) * px
+        centres = grid.to_local(rng.uniform(-25, 25, (holes, 2)) + entry_uv)
         radius = rng.uniform(0.15, 0.3, holes) * px
         hole = _draw_ellipses(shape, centres, np.stack([radius, radius], 1), np.zeros(holes))
         hole = cv2.GaussianBlur(hole, (0, 0), 0.1 * px + 0.5)
@@ -218,59 +223,71 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
                     shininess=float(rng.uniform(15, 35)))
 
 
+def _half(shape: tuple[int, int]) -> tuple[int, int]:
+    return (shape[0] + 1) // 2, (shape[1] + 1) // 2
+
+
+def _upsample(fields: list[np.ndarray], shape: tuple[int, int]) -> list[np.ndarray]:
+    """Half-resolution fields (smooth ones, cheaper to make there) at full resolution."""
+    rows, cols = shape
+    return [cv2.resize(f, (2 * f.shape[1], 2 * f.shape[0]), interpolation=cv2.INTER_LINEAR)[:rows, :cols] for f in fields]
+
+
 def porcine(rng: np.random.Generator, grid: Grid) -> Material:
     """Porcine meat: pink-red muscle with faint fibre striations, creamy fat streaks and patches,
     translucent connective tissue, dark vessels and blood spots, and wet glints."""
     shape, px = grid.shape, 1.0 / grid.spacing
     meat = srgb_to_linear([(196, 96, 92), (205, 112, 106), (182, 74, 72), (212, 124, 116), (172, 62, 62)]
                           [int(rng.integers(5))]) * np.float32(rng.uniform(0.92, 1.05))
-    albedo = _flat(shape, meat)
     fibre_angle = rng.uniform(0, np.pi)
+    # the smooth layers at half resolution: brightness, hue, fat bands, where marbling is, film, wetness
+    half, hpx = _half(shape), 0.5 * px
+    patches = fractal_noise(rng, half, 10 * hpx, octaves=3)
+    brightness = 1.0 + np.float32(0.05) * stretched_noise(rng, half, 12 * hpx, max(1.2 * hpx, 1.5), fibre_angle)
+    brightness += np.float32(0.08) * patches
+    hue = value_noise(rng, half, 12 * hpx)  # deeper red where blood-rich, a little purple elsewhere
+    bands = stretched_noise(rng, half, 25 * hpx, 6 * hpx, fibre_angle + rng.normal(0, 0.2))
+    bands += np.float32(0.3) * value_noise(rng, half, 4 * hpx)
+    threshold = rng.uniform(1.0, 1.6)
+    bands = smoothstep(threshold, threshold + 0.8, bands)
+    marbled = smoothstep(0.0, 1.0, value_noise(rng, half, 12 * hpx))
+    film = smoothstep(0.3, 1.5, stretched_noise(rng, half, 20 * hpx, 5 * hpx, fibre_angle + rng.normal(0, 0.5)))
+    wet = smoothstep(0.5, 1.4, value_noise(rng, half, 6 * hpx))
+    brightness, hue, bands, marbled, film, wet, patches = _upsample(
+        [brightness, hue, bands, marbled, film, wet, patches], shape)
+    # full resolution: fibres, thin fat veins along them (marbling), fat grain
     fibres = stretched_noise(rng, shape, 3 * px, max(0.2 * px, 2.0), fibre_angle)
-    bundles = stretched_noise(rng, shape, 12 * px, max(1.2 * px, 2.0), fibre_angle)
-    _tint(albedo, fibres, 0.035)
-    _tint(albedo, bundles, 0.05)
-    patches = fractal_noise(rng, shape, 10 * px, octaves=3)
-    _tint(albedo, patches, 0.08)
-    # deeper red where blood-rich, a little purple elsewhere
-    hue = value_noise(rng, shape, 12 * px)
+    brightness += np.float32(0.035) * fibres
+    albedo = _flat(shape, meat)
+    albedo *= brightness[..., None]
     albedo[..., 0] *= 1.0 + np.float32(0.15) * hue
     albedo[..., 1] *= 1.0 - np.float32(0.08) * hue
-    # fat: a few broad soft bands along the fibres and thin wavy veins along them (marbling)
-    bands = stretched_noise(rng, shape, 25 * px, 6 * px, fibre_angle + rng.normal(0, 0.2))
-    bands += np.float32(0.3) * value_noise(rng, shape, 4 * px)
-    threshold = rng.uniform(1.0, 1.6)
-    fat = smoothstep(threshold, threshold + 0.8, bands)
     veins = stretched_noise(rng, shape, 18 * px, 1.8 * px, fibre_angle + rng.normal(0, 0.15))
-    veins += np.float32(0.15) * value_noise(rng, shape, 3 * px)
     vein_width = rng.uniform(0.03, 0.08)
     veins = 1.0 - smoothstep(0.0, vein_width * 2.0, np.abs(veins))
-    veins *= smoothstep(0.0, 1.0, value_noise(rng, shape, 12 * px))  # marbled in places only
-    fat = np.maximum(fat, veins * np.float32(rng.uniform(0.2, 0.45)))
+    veins *= marbled
+    fat = np.maximum(bands, veins * np.float32(rng.uniform(0.2, 0.45)))
     fat *= np.float32(rng.uniform(0.75, 0.92))
     fat_colour = srgb_to_linear([(240, 226, 210), (242, 232, 206), (236, 216, 206)][int(rng.integers(3))])
-    fat_albedo = _flat(shape, fat_colour)
-    _tint(fat_albedo, fractal_noise(rng, shape, 1.0 * px, octaves=3), 0.05)
+    grain = value_noise(rng, shape, 1.0 * px)
     a = fat[..., None]
     albedo *= 1.0 - a
-    albedo += a * fat_albedo
+    albedo += (a * (1.0 + np.float32(0.05) * grain)[..., None]) * fat_colour
     # connective tissue: translucent whitish film in streaks
-    film = smoothstep(0.3, 1.5, stretched_noise(rng, shape, 20 * px, 5 * px, fibre_angle + rng.normal(0, 0.5)))
     _blend(albedo, film, srgb_to_linear((226, 206, 212)), rng.uniform(0.1, 0.3))
     # vessels: dark red branching curves
     curves, widths = [], []
-    lo = np.asarray(grid.origin)
-    extent = np.array([shape[1], shape[0]]) * grid.spacing
+    extent = np.array([shape[1], shape[0]]) * grid.spacing  # vessels drawn in grid-local mm
     for _ in range(int(rng.integers(3, 10))):
-        start = lo + rng.uniform(0, 1, 2) * extent
+        start = rng.uniform(0, 1, 2) * extent
         main = _random_walk(rng, start, rng.uniform(0, 2 * np.pi), rng.uniform(8, 40), 0.3, 0.08)
         width = rng.uniform(0.2, 0.7)
-        curves.append((main - lo) * px)
+        curves.append(main * px)
         widths.append(width * px)
         for _ in range(int(rng.integers(0, 3))):
             k = int(rng.integers(0, len(main)))
             branch = _random_walk(rng, main[k], rng.uniform(0, 2 * np.pi), rng.uniform(3, 12), 0.25, 0.12)
-            curves.append((branch - lo) * px)
+            curves.append(branch * px)
             widths.append(0.5 * width * px)
     vessels = cv2.GaussianBlur(_draw_curves(shape, curves, widths), (0, 0), 0.05 * px + 0.4)
     _blend(albedo, vessels, srgb_to_linear([(120, 28, 36), (100, 34, 62)][int(rng.integers(2))]), rng.uniform(0.4, 0.75))
@@ -282,10 +299,13 @@ def porcine(rng: np.random.Generator, grid: Grid) -> Material:
         spots = cv2.GaussianBlur(spots, (0, 0), 0.5 * px)
         _blend(albedo, spots, srgb_to_linear((110, 18, 24)), rng.uniform(0.3, 0.6))
     # wet surface: a thin sheen everywhere, wet patches that glint (fine bumps break them up)
-    wet = smoothstep(0.5, 1.4, value_noise(rng, shape, 6 * px))
     specular = (np.float32(rng.uniform(0.015, 0.04)) + np.float32(rng.uniform(0.08, 0.25)) * wet).astype(np.float32)
-    bump = (fibres * np.float32(0.002) + fractal_noise(rng, shape, 0.7 * px, octaves=3) * np.float32(0.012)
-            + fat * np.float32(0.02) + vessels * np.float32(0.01) + patches * np.float32(0.05))
+    bump = fractal_noise(rng, shape, 0.7 * px, octaves=3)
+    bump *= np.float32(0.012)
+    bump += fibres * np.float32(0.002)
+    bump += fat * np.float32(0.02)
+    bump += vessels * np.float32(0.01)
+    bump += patches * np.float32(0.05)
     return Material(albedo=albedo, specular=specular, bump=bump.astype(np.float32), shininess=float(rng.uniform(80, 200)))
 
 
@@ -296,7 +316,7 @@ def add_puncture(material: Material, grid: Grid, entry_uv: np.ndarray, direction
     px = 1.0 / grid.spacing
     rows, cols = material.albedo.shape[:2]
     direction = np.asarray(direction_uv, float)
-    centre = (np.asarray(entry_uv) + 0.6 * radius * direction - np.asarray(grid.origin)) * px
+    centre = grid.to_local((np.asarray(entry_uv) + 0.6 * radius * direction)[None])[0]
     half = int(np.ceil(10 * radius * px)) + 4
     c0, r0 = int(centre[0]) - half, int(centre[1]) - half
     c1, r1 = c0 + 2 * half + 1, r0 + 2 * half + 1
@@ -305,7 +325,7 @@ def add_puncture(material: Material, grid: Grid, entry_uv: np.ndarray, direction
     cc0, rr0, cc1, rr1 = max(c0, 0), max(r0, 0), min(c1, cols), min(r1, rows)
     local = centre - np.array([c0, r0])
     shape = (2 * half + 1, 2 * half + 1)
-    angle = np.arctan2(direction[1], direction[0])
+    angle = np.arctan2(direction[1], direction[0]) - grid.angle
     spot = _draw_ellipses(shape, local[None], np.array([[1.6 * radius * px, 1.25 * radius * px]]), np.array([angle]))
     spot = cv2.GaussianBlur(spot, (0, 0), 0.3 * radius * px + 0.5)
     halo = _draw_ellipses(shape, local[None], np.array([[4 * radius * px, 3 * radius * px]]), np.array([angle]))
