@@ -70,8 +70,12 @@ def _entry_label(entry: Any) -> str:
 
 def load_ablation(path: str | os.PathLike, registry: Registry | None = None) -> Ablation:
     """Read an ablation file and validate every variant before anything runs."""
+    from .pipeline import builtin_files
+
     registry = registry or default_registry()
     path = Path(path)
+    if not path.is_file() and str(path) in builtin_files():
+        path = builtin_files()[str(path)]  # a shipped ablation by name, e.g. "ablation-paper"
     if not path.is_file():
         raise UsageError(f"{path}: ablation file not found")
     data = read_toml(path)

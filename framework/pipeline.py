@@ -130,9 +130,15 @@ class Pipeline:
 
 
 # ------------------------------------------------------------------------------------ loading
-def builtin_pipelines() -> dict[str, Path]:
+def builtin_files() -> dict[str, Path]:
+    """Every TOML file shipped in ``suturekit.pipelines`` (pipelines and ablations), by stem."""
     root = resources.files("suturekit.pipelines")
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def builtin_pipelines() -> dict[str, Path]:
+    """The built-in pipelines (the shipped files that are not ablations)."""
+    return {n: p for n, p in builtin_files().items() if "ablation" not in tomllib.loads(p.read_text(encoding="utf-8"))}
 
 
 def resolve_pipeline_path(spec: str) -> Path:
