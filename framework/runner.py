@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import time
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,8 +47,10 @@ class RunOutput:
 class Runner:
     """Instantiates each stage's plugin once; `run` may then be called for many pairs."""
 
-    def __init__(self, pipeline: Pipeline) -> None:
+    def __init__(self, pipeline: Pipeline, *, parallel: bool = True) -> None:
         self.pipeline = pipeline
+        self.parallel = parallel
+        self._pool: ThreadPoolExecutor | None = None
         self.plugins: dict[str, Plugin] = {}
         for name in pipeline.order:
             stage = pipeline.stages[name]
@@ -77,7 +80,7 @@ class Runner:
 
         t0 = time.perf_counter()
         rect = Rectification.from_calibration(calibration, alpha=pipeline.rectify.alpha)
-        images = {v: rect.rectify_image(img, v) for v, img in zip(VIEWS, (left, right))}
+        images = dict(zip(VIEWS, self._map(lambda v, img: rect.rectify_image(img, v), list(zip(VIEWS, (left, right))))))
         timings["rectify"] = time.perf_counter() - t0
         recording.set_pair(pair_index)
         if recording.enabled:
@@ -92,12 +95,18 @@ class Runner:
             plugin = self.plugins[name]
             t0 = time.perf_counter()
             if stage.per_view:
-                per_view = {}
-                for vi, view in enumerate(VIEWS):
+                extras: list[tuple[str | None, str, Any]] = []
+
+                def one_view(vi: int, view: str) -> dict[str, Any]:
                     inputs = {k: (outputs[(w.stage, view)][w.output] if w else None) for k, w in stage.inputs.items()}
-                    ctx = self._context(name, view, vi, rect, (height, width), recording)
-                    per_view[view] = self._call(plugin, stage, inputs, ctx)
-                ctx = self._context(name, None, 2, rect, (height, width), recording)
+                    ctx = self._context(name, view, vi, rect, (height, width), extras)
+                    return self._call(plugin, stage, inputs, ctx)
+
+                per_view = dict(zip(VIEWS, self._map(one_view, list(enumerate(VIEWS)))))
+                if recording.enabled:  # logged here, on the thread that set the time
+                    for view, ename, value in extras:
+                        _log_extra(recording, name, view, ename, value)
+                ctx = self._context(name, None, 2, rect, (height, width), extras)
                 per_view = plugin.reconcile(per_view, ctx)
                 for view in VIEWS:
                     outputs[(name, view)] = per_view[view]
@@ -110,8 +119,12 @@ class Runner:
                         inputs[k] = {v: outputs[(w.stage, v)][w.output] for v in VIEWS}
                     else:
                         inputs[k] = outputs[(w.stage, None)][w.output]
-                ctx = self._context(name, None, 2, rect, (height, width), recording)
+                extras = []
+                ctx = self._context(name, None, 2, rect, (height, width), extras)
                 outputs[(name, None)] = self._call(plugin, stage, inputs, ctx)
+                if recording.enabled:
+                    for view, ename, value in extras:
+                        _log_extra(recording, name, view, ename, value)
             timings[name] = time.perf_counter() - t0
             if recording.enabled:
                 for (sname, view), values in outputs.items():
@@ -135,12 +148,21 @@ class Runner:
         return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect)
 
     # --------------------------------------------------------------------------------- helpers
-    def _context(self, stage: str, view: str | None, view_index: int, rect: Any, shape: tuple[int, int], recording: RunRecording) -> StageContext:
+    def _map(self, fn: Any, items: list[Any]) -> list[Any]:
+        """``fn(*item)`` for each item, the two views at once when ``parallel`` (OpenCV and the
+        solver release the GIL); results in order, the first error raised."""
+        if not self.parallel or len(items) < 2:
+            return [fn(*item) for item in items]
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=len(VIEWS), thread_name_prefix="suturekit-view")
+        futures = [self._pool.submit(fn, *item) for item in items]
+        return [f.result() for f in futures]
+
+    def _context(self, stage: str, view: str | None, view_index: int, rect: Any, shape: tuple[int, int], extras: list) -> StageContext:
         seed = [self.pipeline.seed, zlib.crc32(stage.encode()), view_index]
 
         def logger(name: str, value: Any) -> None:
-            if recording.enabled:
-                _log_extra(recording, stage, view, name, value)
+            extras.append((view, name, np.array(value, copy=True)))
 
         return StageContext(
             stage=stage, view=view, rng=np.random.default_rng(seed), rectification=rect, image_shape=shape, _logger=logger
