@@ -42,6 +42,11 @@ class RunOutput:
     outputs: dict[tuple[str, str | None], dict[str, Any]] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     rectification: Any = None
+    pipeline: Pipeline | None = None
+
+    def output(self, stage: str, view: str | None = None) -> dict[str, Any]:
+        """The outputs of ``stage`` (in ``view`` for a per-view stage)."""
+        return self.outputs[(stage, view)]
 
 
 class Runner:
@@ -145,7 +150,7 @@ class Runner:
         timings["total"] = time.perf_counter() - t_start
 
         result = self._result(outputs, rect, points_mm, length_mm, timings)
-        return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect)
+        return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect, pipeline=pipeline)
 
     # --------------------------------------------------------------------------------- helpers
     def _map(self, fn: Any, items: list[Any]) -> list[Any]:
