@@ -1,0 +1,507 @@
+// Fast marching on a 2-D pixel grid: the core of suturekit.plugins.solvers.fast_marching.
+//
+// Solves the Eikonal equation |grad T| = 1 / F (paper eq. 12) outward from one or more source
+// pixels with T = 0, freezing pixels in order of increasing T (Sethian's fast marching; paper
+// Algorithm 1). Two schemes:
+//
+//   fmm  : the 4-neighbour cross stencil, eq. 13-14 (first order), optionally eq. 19 (second
+//          order) on an axis whose two upwind neighbours are frozen and monotone.
+//   mfmm : Hassouna and Farag's multistencil scheme (paper eq. 15-21, Table I): the cross stencil
+//          and the 45-degree rotated stencil (spacing sqrt 2) over the 8 neighbours, combined by
+//            "min"       the smaller of the two stencils' solutions (the paper's);
+//            "quadratic" both stencils' terms in one quadratic (as in Kroon's msfm2d);
+//            "aligned"   the solution of the stencil whose directions lie closer to the front's
+//                        normal (see Marcher::aligned).
+//
+// Every stencil leads to the same kind of equation. Along each of its two directions the upwind
+// term is g_k * max(T - v_k, 0)^2 with
+//   first order  : v_k = T1,               g_k = 1 / delta^2
+//   second order : v_k = (4 T1 - T2) / 3,  g_k = (3/2)^2 / delta^2          (eq. 19, C = 3/2)
+// (T1, T2 the frozen neighbours one and two steps upwind, delta = 1 or sqrt 2), and
+//   sum_k g_k * max(T - v_k, 0)^2 = 1 / F^2                                  (eq. 18, 20)
+// The left side is continuous and strictly increasing in T above min v_k, so the root is unique.
+// It is found exactly by adding terms in order of increasing v_k and stopping at the first term
+// whose v_k is not below the root found so far (that term is not upwind): the upwind-term
+// dropping rule, which never meets a negative discriminant except by rounding. The root exceeds
+// every v_k used, and v_k >= T1, so a pixel is never earlier than a neighbour it was computed
+// from (causality). Table I's second-order entries do not follow from eq. 18-19 as printed (its
+// natural-stencil Upsilon_1 and Upsilon_3 disagree); the coefficients above are derived directly.
+//
+// Near a point source the solution is not smooth and eq. 19's one-sided differences are not
+// second order: most of a point-source map's error is made in the first few pixels. The block of
+// (2 r + 1)^2 pixels around each source is therefore seeded with the travel time along the
+// straight segment from the source (exact for a constant speed), r = source_radius.
+//
+// Memory: the output times (8 bytes per pixel: frozen times, inf elsewhere), one int32 per pixel
+// (heap position, or far / frozen) and the heap of the narrow band (16 bytes per band pixel).
+// The speed is read in place.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace py = pybind11;
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr int32_t kFar = -1;     // not reached yet
+constexpr int32_t kFrozen = -2;  // accepted: its time is final
+// any value >= 0 is the pixel's position in the heap (a trial pixel)
+
+enum Scheme : int { kSchemeFmm = 0, kSchemeMfmm = 1 };
+enum Combine : int { kCombineMin = 0, kCombineQuadratic = 1, kCombineAligned = 2 };
+
+// Min-heap (4-ary) of (tentative time, pixel) with decrease- and increase-key through the state
+// array, which holds each trial pixel's position in the heap.
+class BandHeap {
+ public:
+  explicit BandHeap(int32_t* position) : position_(position) { nodes_.reserve(4096); }
+
+  bool empty() const { return nodes_.empty(); }
+  size_t peak() const { return peak_; }
+  double top_time() const { return nodes_[0].time; }
+  int64_t top_pixel() const { return nodes_[0].pixel; }
+
+  // The tentative time of a pixel not frozen (inf when it is not in the band).
+  double tentative(int64_t pixel) const {
+    const int32_t at = position_[pixel];
+    return at >= 0 ? nodes_[static_cast<size_t>(at)].time : kInf;
+  }
+
+  // Insert a far pixel, or change the time of a pixel already in the band.
+  void set(int64_t pixel, double time) {
+    const int32_t at = position_[pixel];
+    if (at < 0) {
+      nodes_.push_back({time, pixel});
+      peak_ = std::max(peak_, nodes_.size());
+      sift_up(nodes_.size() - 1);
+    } else {
+      const size_t i = static_cast<size_t>(at);
+      const bool lower = time < nodes_[i].time;
+      nodes_[i].time = time;
+      if (lower)
+        sift_up(i);
+      else
+        sift_down(i);
+    }
+  }
+
+  // Remove the minimum; the caller marks it frozen.
+  void pop() {
+    const Node last = nodes_.back();
+    nodes_.pop_back();
+    if (!nodes_.empty()) {
+      nodes_[0] = last;
+      sift_down(0);
+    }
+  }
+
+ private:
+  struct Node {
+    double time;
+    int64_t pixel;
+  };
+
+  void place(size_t i, const Node& node) {
+    nodes_[i] = node;
+    position_[node.pixel] = static_cast<int32_t>(i);
+  }
+
+  // 4-ary: the children of node i are 4 i + 1 ... 4 i + 4 (half the depth of a binary heap;
+  // four children are 64 bytes, about one cache line).
+  static constexpr size_t kArity = 4;
+
+  void sift_up(size_t i) {
+    const Node moving = nodes_[i];
+    while (i > 0) {
+      const size_t parent = (i - 1) / kArity;
+      if (nodes_[parent].time <= moving.time) break;
+      place(i, nodes_[parent]);
+      i = parent;
+    }
+    place(i, moving);
+  }
+
+  void sift_down(size_t i) {
+    const size_t n = nodes_.size();
+    const Node moving = nodes_[i];
+    for (;;) {
+      const size_t first = kArity * i + 1;
+      if (first >= n) break;
+      const size_t last = std::min(first + kArity, n);
+      size_t child = first;
+      double best = nodes_[first].time;
+      for (size_t c = first + 1; c < last; ++c)
+        if (nodes_[c].time < best) {
+          best = nodes_[c].time;
+          child = c;
+        }
+      if (best >= moving.time) break;
+      place(i, nodes_[child]);
+      i = child;
+    }
+    place(i, moving);
+  }
+
+  std::vector<Node> nodes_;
+  int32_t* position_;
+  size_t peak_ = 0;
+};
+
+// One upwind term g * max(T - v, 0)^2 of a stencil; v = inf when the direction has no frozen
+// neighbour.
+struct Term {
+  double v;
+  double g;
+};
+
+// Solve sum_k g_k max(T - v_k, 0)^2 = rhs for T (the unique root above min v_k), dropping the
+// terms that are not upwind. Works relative to the smallest v to keep the coefficients small.
+template <int N>
+__attribute__((always_inline)) inline double solve_upwind(Term* terms, double rhs) {
+  for (int i = 1; i < N; ++i) {  // insertion sort by v (N <= 4)
+    const Term t = terms[i];
+    int j = i - 1;
+    while (j >= 0 && terms[j].v > t.v) {
+      terms[j + 1] = terms[j];
+      --j;
+    }
+    terms[j + 1] = t;
+  }
+  const double v0 = terms[0].v;
+  if (!(v0 < kInf)) return kInf;
+  double a = terms[0].g, b = 0.0, c = 0.0;
+  double tau = std::sqrt(rhs / a);  // one term: T = v0 + sqrt(rhs / g0)
+  for (int k = 1; k < N; ++k) {
+    const double w = terms[k].v - v0;
+    if (!(w < tau)) break;  // this term (and every later one) is not upwind
+    const double g = terms[k].g;
+    a += g;
+    b += g * w;
+    c += g * w * w;
+    const double disc = b * b - a * (c - rhs);
+    tau = (b + std::sqrt(disc > 0.0 ? disc : 0.0)) / a;
+  }
+  return v0 + tau;
+}
+
+struct Grid {
+  int64_t height;
+  int64_t width;
+  const double* speed;
+  double* time;    // frozen times; inf for every pixel not frozen
+  int32_t* state;  // kFar, kFrozen or the heap position
+
+  bool inside(int64_t x, int64_t y) const { return x >= 0 && y >= 0 && x < width && y < height; }
+  // far enough from the border that every pixel two steps away exists
+  bool interior(int64_t x, int64_t y) const {
+    return x >= 2 && y >= 2 && x < width - 2 && y < height - 2;
+  }
+  bool frozen(int64_t pixel) const { return state[pixel] == kFrozen; }
+  // the frozen time at (x, y), inf outside the image or when not frozen
+  template <bool Checked>
+  double frozen_time(int64_t x, int64_t y, int64_t pixel) const {
+    if (Checked && !inside(x, y)) return kInf;
+    return time[pixel];
+  }
+};
+
+// The upwind term along the direction (dx, dy) (and its opposite) at pixel q = (x, y).
+// The upwind side is the one whose adjacent frozen neighbour is earlier (eq. 14); eq. 19 is used
+// on that side when the pixel two steps away is frozen and no later than the adjacent one. On a
+// tie the side with the smaller eq. 19 value wins (then the second-order one), so the result does
+// not depend on which way the direction points (a transposed image gives the transposed map).
+template <bool Checked>
+__attribute__((always_inline)) inline Term side_term(const Grid& grid, int64_t x, int64_t y,
+                                                     int64_t q, int dx, int dy, int64_t offset,
+                                                     double t1, double inv_spacing2, int order) {
+  if (order == 2) {
+    const double t2 = grid.frozen_time<Checked>(x + 2 * dx, y + 2 * dy, q + 2 * offset);
+    if (t2 <= t1) return {(4.0 * t1 - t2) / 3.0, 2.25 * inv_spacing2};
+  }
+  return {t1, inv_spacing2};
+}
+
+template <bool Checked>
+__attribute__((always_inline)) inline Term direction_term(const Grid& grid, int64_t x, int64_t y,
+                                                          int64_t q, int dx, int dy, int64_t offset,
+                                                          double inv_spacing2, int order) {
+  const double forward = grid.frozen_time<Checked>(x + dx, y + dy, q + offset);
+  const double backward = grid.frozen_time<Checked>(x - dx, y - dy, q - offset);
+  if (forward < backward)
+    return side_term<Checked>(grid, x, y, q, dx, dy, offset, forward, inv_spacing2, order);
+  if (backward < forward)
+    return side_term<Checked>(grid, x, y, q, -dx, -dy, -offset, backward, inv_spacing2, order);
+  if (!(forward < kInf)) return {kInf, 0.0};
+  const Term a = side_term<Checked>(grid, x, y, q, dx, dy, offset, forward, inv_spacing2, order);
+  const Term b = side_term<Checked>(grid, x, y, q, -dx, -dy, -offset, backward, inv_spacing2, order);
+  return (a.v < b.v || (a.v == b.v && a.g >= b.g)) ? a : b;
+}
+
+// tan(27.4 deg)^2: beyond this angle between the front's normal and the nearest axis the rotated
+// stencil's second-order error is the smaller one (see Marcher::aligned); tan^2(2 theta) = 2.
+constexpr double kAlignedSwitch2 = 0.5176 * 0.5176;
+
+struct Marcher {
+  Grid grid;
+  int scheme;
+  int order;
+  int combine;
+
+  template <bool Checked>
+  double candidate(int64_t x, int64_t y, int64_t q) const {
+    const double slowness = 1.0 / grid.speed[q];
+    const double rhs = slowness * slowness;
+    const int64_t ox = 1, oy = grid.width;
+    const Term cross[2] = {direction_term<Checked>(grid, x, y, q, 1, 0, ox, 1.0, order),
+                           direction_term<Checked>(grid, x, y, q, 0, 1, oy, 1.0, order)};
+    Term work[4] = {cross[0], cross[1]};
+    const double t_cross = solve_upwind<2>(work, rhs);
+    if (scheme == kSchemeFmm) return t_cross;
+    // "aligned" needs the rotated stencil only where the front runs closer to a diagonal
+    if (combine == kCombineAligned && t_cross < kInf && !closer_to_diagonal(cross, t_cross))
+      return t_cross;
+    const Term rotated[2] = {direction_term<Checked>(grid, x, y, q, 1, 1, ox + oy, 0.5, order),
+                             direction_term<Checked>(grid, x, y, q, 1, -1, ox - oy, 0.5, order)};
+    if (combine == kCombineQuadratic) {
+      // Both stencils' equations summed: axis terms + diagonal terms (weight 1/delta^2 = 1/2)
+      // = 2 / F^2; as in Kroon's msfm2d, never worse than the cross stencil alone.
+      Term both[4] = {cross[0], cross[1], rotated[0], rotated[1]};
+      return std::min(t_cross, solve_upwind<4>(both, 2.0 * rhs));
+    }
+    work[0] = rotated[0];
+    work[1] = rotated[1];
+    const double t_rotated = solve_upwind<2>(work, rhs);
+    if (combine == kCombineMin || !(t_rotated < kInf)) return std::min(t_cross, t_rotated);
+    return t_rotated;  // aligned, and the front runs closer to a diagonal
+  }
+
+  // "aligned" takes the stencil whose directions lie closer to the front's normal. Near a point
+  // source a one-sided second-order difference along a direction at angle phi to the normal errs
+  // by about delta^2 sin^2(phi) cos(phi) / (3 r^2), always overestimating the slope; summed over
+  // a stencil that goes as sin^2(2 theta) / 2 for the cross stencil and as cos^2(2 theta) for the
+  // rotated one (delta^2 = 2), theta being the normal's angle to the nearest axis, estimated here
+  // from the cross stencil's own slopes. ("min" instead picks whichever underestimates T most.)
+  static bool closer_to_diagonal(const Term (&cross)[2], double t_cross) {
+    // squared slopes along x and y: g (T - v)^2, or 0 for a direction that is not upwind
+    const double dx = std::max(t_cross - cross[0].v, 0.0), dy = std::max(t_cross - cross[1].v, 0.0);
+    const double sx = cross[0].g * dx * dx, sy = cross[1].g * dy * dy;
+    return std::min(sx, sy) > kAlignedSwitch2 * std::max(sx, sy);
+  }
+
+  // Recompute every non-frozen neighbour of the pixel just frozen (Algorithm 1, lines 6-8).
+  void update_neighbours(BandHeap& heap, int64_t p) const {
+    // 32-bit division: pixel indices are below 2^31 and it is several times faster
+    const uint32_t row = static_cast<uint32_t>(p) / static_cast<uint32_t>(grid.width);
+    const int64_t py = row, px = p - static_cast<int64_t>(row) * grid.width;
+    if (px >= 3 && py >= 3 && px < grid.width - 3 && py < grid.height - 3)
+      update_neighbours_at<false>(heap, p, px, py);  // every neighbour is interior
+    else
+      update_neighbours_at<true>(heap, p, px, py);
+  }
+
+  template <bool NearBorder>
+  void update_neighbours_at(BandHeap& heap, int64_t p, int64_t px, int64_t py) const {
+    static constexpr int kDx[8] = {1, -1, 0, 0, 1, -1, 1, -1};
+    static constexpr int kDy[8] = {0, 0, 1, -1, 1, -1, -1, 1};
+    const int count = scheme == kSchemeFmm ? 4 : 8;
+    for (int d = 0; d < count; ++d) {
+      const int64_t nx = px + kDx[d], ny = py + kDy[d];
+      if (NearBorder && !grid.inside(nx, ny)) continue;
+      const int64_t n = p + kDx[d] + kDy[d] * grid.width;
+      if (!grid.frozen(n)) {
+        update<NearBorder>(heap, nx, ny, n, grid.time[p]);
+      } else if (order == 2 && grid.time[n] == grid.time[p]) {
+        // p is the second upwind pixel (eq. 19) of the pixel beyond n; frozen after n only on an
+        // exact tie, which would otherwise leave the result to the heap's order among equals
+        const int64_t fx = nx + kDx[d], fy = ny + kDy[d];
+        if (NearBorder && !grid.inside(fx, fy)) continue;
+        const int64_t f = n + kDx[d] + kDy[d] * grid.width;
+        if (!grid.frozen(f)) update<true>(heap, fx, fy, f, grid.time[p]);
+      }
+    }
+  }
+
+  // Set a trial pixel's time from its current frozen neighbours: the latest, most informed
+  // solution (it can exceed the previous one where a second-order term appeared or "aligned"
+  // switched stencils), never earlier than the front (the pixel p just frozen at time front),
+  // so that pixels freeze in order of time and an early stop leaves exactly the later ones.
+  template <bool NearBorder>
+  void update(BandHeap& heap, int64_t x, int64_t y, int64_t n, double front) const {
+    const double t = std::max(front, (!NearBorder || grid.interior(x, y)) ? candidate<false>(x, y, n)
+                                                                          : candidate<true>(x, y, n));
+    if (t != heap.tentative(n)) heap.set(n, t);
+  }
+};
+
+// Travel time along the straight segment from pixel (sx, sy) to (x, y): the potential 1/F
+// (eq. 9, 11) interpolated bilinearly and integrated by the trapezoidal rule.
+double straight_segment_time(const Grid& grid, int64_t sx, int64_t sy, int64_t x, int64_t y) {
+  auto potential = [&](double fx, double fy) {
+    const int64_t x0 =
+        std::clamp<int64_t>(static_cast<int64_t>(std::floor(fx)), 0, grid.width - 1);
+    const int64_t y0 =
+        std::clamp<int64_t>(static_cast<int64_t>(std::floor(fy)), 0, grid.height - 1);
+    const int64_t x1 = std::min<int64_t>(x0 + 1, grid.width - 1);
+    const int64_t y1 = std::min<int64_t>(y0 + 1, grid.height - 1);
+    const double ax = fx - static_cast<double>(x0), ay = fy - static_cast<double>(y0);
+    auto at = [&](int64_t xx, int64_t yy) { return 1.0 / grid.speed[yy * grid.width + xx]; };
+    return (1 - ax) * (1 - ay) * at(x0, y0) + ax * (1 - ay) * at(x1, y0) +
+           (1 - ax) * ay * at(x0, y1) + ax * ay * at(x1, y1);
+  };
+  const double dx = static_cast<double>(x - sx), dy = static_cast<double>(y - sy);
+  const double length = std::hypot(dx, dy);
+  const int steps = std::max(2, static_cast<int>(std::ceil(4.0 * length)));
+  double sum = 0.0;
+  for (int i = 0; i <= steps; ++i) {
+    const double f = static_cast<double>(i) / steps;
+    const double weight = (i == 0 || i == steps) ? 0.5 : 1.0;
+    sum += weight * potential(static_cast<double>(sx) + f * dx, static_cast<double>(sy) + f * dy);
+  }
+  return sum / steps * length;
+}
+
+struct MarchStats {
+  int64_t frozen = 0;
+  int64_t heap_peak = 0;
+};
+
+MarchStats march_core(Grid grid, const std::vector<int64_t>& sources, int scheme, int order,
+                      int combine, int source_radius, const uint8_t* stop_mask, double max_time) {
+  const int64_t pixels = grid.height * grid.width;
+  std::fill(grid.time, grid.time + pixels, kInf);
+  std::fill(grid.state, grid.state + pixels, kFar);
+  BandHeap heap(grid.state);
+  const Marcher marcher{grid, scheme, order, combine};
+  MarchStats stats;
+
+  int64_t remaining = 0;  // stop-mask pixels not yet frozen
+  if (stop_mask != nullptr)
+    for (int64_t i = 0; i < pixels; ++i) remaining += stop_mask[i] != 0;
+  auto freeze = [&](int64_t p, double t) {
+    grid.time[p] = t;
+    grid.state[p] = kFrozen;
+    ++stats.frozen;
+    if (stop_mask != nullptr && stop_mask[p]) --remaining;
+  };
+
+  // The sources (T = 0) and the seeded block around each, frozen from the start; a seeded pixel
+  // takes the earliest of the sources whose block holds it.
+  std::vector<int64_t> seeds;
+  auto for_each_block_pixel = [&](int64_t source, auto fn) {
+    const int64_t sx = source % grid.width, sy = source / grid.width;
+    const int64_t r = source_radius;
+    for (int64_t y = std::max<int64_t>(0, sy - r); y <= std::min(grid.height - 1, sy + r); ++y)
+      for (int64_t x = std::max<int64_t>(0, sx - r); x <= std::min(grid.width - 1, sx + r); ++x)
+        fn(sx, sy, x, y, y * grid.width + x);
+  };
+  for (int64_t s : sources) freeze(s, 0.0) , seeds.push_back(s);
+  for (int64_t s : sources)
+    for_each_block_pixel(s, [&](int64_t sx, int64_t sy, int64_t x, int64_t y, int64_t q) {
+      if (grid.frozen(q) && grid.time[q] == 0.0) return;  // a source
+      const double t = straight_segment_time(grid, sx, sy, x, y);
+      if (!grid.frozen(q)) {
+        freeze(q, t);
+        seeds.push_back(q);
+      } else if (t < grid.time[q]) {
+        grid.time[q] = t;
+      }
+    });
+
+  bool stopped = stop_mask != nullptr && remaining == 0;
+  if (!stopped)
+    for (int64_t p : seeds) marcher.update_neighbours(heap, p);
+  while (!stopped && !heap.empty()) {
+    const double t = heap.top_time();
+    if (t > max_time) break;
+    const int64_t p = heap.top_pixel();
+    heap.pop();
+    freeze(p, t);
+    if (stop_mask != nullptr && remaining == 0) break;
+    marcher.update_neighbours(heap, p);
+  }
+  // Pixels left in the band were never accepted and keep inf; so do seeds beyond max_time.
+  for (int64_t p : seeds)
+    if (grid.time[p] > max_time) grid.time[p] = kInf;
+  stats.heap_peak = static_cast<int64_t>(heap.peak());
+  return stats;
+}
+
+using SpeedArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using SourceArray = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
+using MaskArray = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>;
+
+py::tuple march(SpeedArray speed, SourceArray sources, int scheme, int order, int combine,
+                int source_radius, std::optional<MaskArray> stop_mask, double max_time) {
+  if (speed.ndim() != 2) throw std::invalid_argument("speed must be a 2-D array");
+  const int64_t height = speed.shape(0), width = speed.shape(1);
+  if (height < 1 || width < 1) throw std::invalid_argument("speed must not be empty");
+  if (height * width >= std::numeric_limits<int32_t>::max())
+    throw std::invalid_argument("image too large (at most 2^31 - 2 pixels)");
+  if (scheme != kSchemeFmm && scheme != kSchemeMfmm)
+    throw std::invalid_argument("scheme must be 0 (fmm) or 1 (mfmm)");
+  if (order != 1 && order != 2) throw std::invalid_argument("order must be 1 or 2");
+  if (combine != kCombineMin && combine != kCombineQuadratic && combine != kCombineAligned)
+    throw std::invalid_argument("combine must be 0 (min), 1 (quadratic) or 2 (aligned)");
+  if (source_radius < 0 || source_radius > 64)
+    throw std::invalid_argument("source_radius must be in [0, 64]");
+  if (std::isnan(max_time) || max_time < 0.0)
+    throw std::invalid_argument("max_time must be >= 0 (inf for no limit)");
+  if (sources.ndim() != 2 || sources.shape(1) != 2 || sources.shape(0) < 1)
+    throw std::invalid_argument("sources must be an (N, 2) array of (x, y) with N >= 1");
+  std::vector<int64_t> source_pixels;
+  auto src = sources.unchecked<2>();
+  for (py::ssize_t s = 0; s < sources.shape(0); ++s) {
+    const int64_t x = src(s, 0), y = src(s, 1);
+    if (x < 0 || y < 0 || x >= width || y >= height)
+      throw std::invalid_argument("source (" + std::to_string(x) + ", " + std::to_string(y) +
+                                  ") is outside the " + std::to_string(width) + "x" +
+                                  std::to_string(height) + " image");
+    const int64_t pixel = y * width + x;
+    if (std::find(source_pixels.begin(), source_pixels.end(), pixel) == source_pixels.end())
+      source_pixels.push_back(pixel);
+  }
+  const uint8_t* mask = nullptr;
+  if (stop_mask) {
+    if (stop_mask->ndim() != 2 || stop_mask->shape(0) != height || stop_mask->shape(1) != width)
+      throw std::invalid_argument("stop_mask must have the shape of speed");
+    mask = stop_mask->data();
+  }
+
+  py::array_t<double> time({height, width});
+  Grid grid{height, width, speed.data(), time.mutable_data(), nullptr};
+  MarchStats stats;
+  {
+    py::gil_scoped_release release;
+    std::vector<int32_t> state(static_cast<size_t>(height * width));
+    grid.state = state.data();
+    stats = march_core(grid, source_pixels, scheme, order, combine, source_radius, mask, max_time);
+  }
+  return py::make_tuple(time, stats.frozen, stats.heap_peak);
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_fmm, m) {
+  m.doc() = "Fast marching (FMM, eq. 13-14, 19) and multistencil fast marching (MFMM, eq. 15-21)";
+  m.def("march", &march, py::arg("speed"), py::arg("sources"), py::arg("scheme"),
+        py::arg("order"), py::arg("combine"), py::arg("source_radius"), py::arg("stop_mask"),
+        py::arg("max_time"),
+        R"doc(Arrival times from the source pixels over a speed map (see fast_marching.arrival_time).
+
+speed: HxW float64 (> 0 and finite: not checked here); sources: (N, 2) int64 (x, y) pixels;
+scheme: 0 fmm, 1 mfmm; order: 1 or 2; combine: 0 min, 1 quadratic, 2 aligned (mfmm only);
+source_radius: the (2 r + 1)^2 block around each source is seeded with straight-segment times;
+stop_mask: HxW uint8 or None (stop once every nonzero pixel is frozen); max_time: stop once the
+next time exceeds it (inf for no limit). Returns (time, frozen_count, heap_peak); pixels never
+frozen are inf. The GIL is released while marching.)doc");
+}
