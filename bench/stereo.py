@@ -23,13 +23,19 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from helpers.stereo_rig import curve_length, densify_for_pixels, make_calibration, project, random_thread, resample_by_arc  # noqa: E402
-
-from suturekit.framework.errors import ReconstructionError  # noqa: E402
-from suturekit.framework.reconstruct import ReconstructParams, reconstruct  # noqa: E402
-from suturekit.framework.stereo import Rectification  # noqa: E402
-from suturekit.plugins.matchers.interpolated import match_interpolated  # noqa: E402
-from suturekit.plugins.matchers.row_equal import match_row_equal  # noqa: E402
+from helpers.stereo_rig import (
+    curve_length,
+    densify_for_pixels,
+    make_calibration,
+    project,
+    random_thread,
+    resample_by_arc,
+)
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.reconstruct import ReconstructParams, reconstruct
+from suturekit.framework.stereo import Rectification
+from suturekit.plugins.matchers.interpolated import match_interpolated
+from suturekit.plugins.matchers.row_equal import match_row_equal
 
 
 def noisy(points: np.ndarray, model: str, sigma: float, rng: np.random.Generator) -> np.ndarray:
@@ -49,10 +55,16 @@ def main() -> None:
     args = ap.parse_args()
     calib = make_calibration()
     rect = Rectification.from_calibration(calib)
+    def interpolated(**kwargs):
+        def match(left, right):
+            m = match_interpolated(left, right, **kwargs)
+            return m.left, m.right
+        return match
+
     matchers = {
-        "row-equal(60)": lambda l, r: match_row_equal(l, r, keypoints=60),
-        "interpolated(all)": lambda l, r: (lambda m: (m.left, m.right))(match_interpolated(l, r)),
-        "interpolated(60)": lambda l, r: (lambda m: (m.left, m.right))(match_interpolated(l, r, keypoints=60)),
+        "row-equal(60)": lambda left, right: match_row_equal(left, right, keypoints=60),
+        "interpolated(all)": interpolated(),
+        "interpolated(60)": interpolated(keypoints=60),
     }
     recon = {
         "default(h=8)": ReconstructParams(),

@@ -28,10 +28,9 @@ left camera frame and its length:
 from __future__ import annotations
 
 import warnings
-
-import numpy as np
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, field_validator
 from scipy.interpolate import make_interp_spline, make_smoothing_spline
 from scipy.ndimage import gaussian_filter1d

@@ -120,7 +120,7 @@ def render_view(
     noise_sigma: float = 1.5,
 ) -> np.ndarray:
     """One view (uint8, h x w) of the board at pose (rvec, tvec): board frame -> left camera."""
-    K, D, R_view, T_view = _view_camera(calib, view)
+    _, _, R_view, T_view = _view_camera(calib, view)
     R_board = cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3, 1))[0]
     t_board = np.asarray(tvec, np.float64).reshape(3, 1)
     R_cam = R_view @ R_board  # board -> this camera

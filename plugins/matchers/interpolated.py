@@ -31,8 +31,8 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Matcher, Params, StageContext
 
 from .polyline import (
@@ -43,12 +43,6 @@ from .polyline import (
     row_crossings,
     vertical_slope,
 )
-
-try:  # the decorator exists once the plugin contract module is in place
-    from suturekit.framework.hookspecs import hookimpl
-except ImportError:  # pragma: no cover
-    def hookimpl(function):  # type: ignore[no-redef]
-        return function
 
 
 @dataclass(frozen=True)

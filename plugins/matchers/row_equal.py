@@ -17,17 +17,11 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Matcher, Params, StageContext
 
 from .polyline import clean_polyline
-
-try:  # the decorator exists once the plugin contract module is in place
-    from suturekit.framework.hookspecs import hookimpl
-except ImportError:  # pragma: no cover
-    def hookimpl(function):  # type: ignore[no-redef]
-        return function
 
 
 def keypoint_indices(count: int, keypoints: int) -> np.ndarray:

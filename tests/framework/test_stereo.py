@@ -5,7 +5,6 @@ import cv2
 import numpy as np
 import pytest
 from helpers.stereo_rig import make_calibration, project, rotation
-
 from suturekit.framework.calibration import Calibration
 from suturekit.framework.errors import UsageError
 from suturekit.framework.reconstruct import triangulate

@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydantic import ValidationError
-
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Matcher, StageContext
 from suturekit.plugins.matchers import interpolated as interpolated_module
