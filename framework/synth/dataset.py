@@ -15,7 +15,7 @@ from ..errors import UsageError
 from .scenarios import SCENARIOS
 from .scene import Scene, generate_scene, resolve_style
 
-PNG_COMPRESSION = 3  # zlib level: fast; the bundled sample uses 9
+PNG_COMPRESSION = 1  # zlib level: the fastest; level 9 would save about 15 % at 30 times the time
 
 
 def scene_seed(seed: int, index: int) -> int:

@@ -42,12 +42,13 @@ def _smooth_chroma(bgr: np.ndarray, sigma: float = 1.0) -> np.ndarray:
 def develop(radiance: np.ndarray, rays: np.ndarray, look: Look, gain: float, rng: np.random.Generator) -> np.ndarray:
     """(H, W, 3) uint8 BGR image from linear radiance: ``gain`` sets the exposure."""
     image = radiance * np.float32(gain)
-    if look.vignetting > 0:
-        rho_sq = rays[..., 0] ** 2 + rays[..., 1] ** 2
-        natural = 1.0 / (1.0 + rho_sq) ** 2
-        image *= (1.0 - np.float32(look.vignetting) * (1.0 - natural))[..., None]
     if look.blur_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), look.blur_px, borderType=cv2.BORDER_REFLECT)
+    vignette = None
+    if look.vignetting > 0:  # smooth, so it commutes with the blur: applied after, on one channel
+        rho_sq = rays[..., 0] ** 2 + rays[..., 1] ** 2
+        natural = 1.0 / (1.0 + rho_sq) ** 2
+        vignette = 1.0 - np.float32(look.vignetting) * (1.0 - natural)
     noisy = np.isfinite(look.full_well) or look.read_noise > 0
     shot = 1.0 / look.full_well if np.isfinite(look.full_well) else 0.0
     if look.style.bayer:
@@ -57,12 +58,16 @@ def develop(radiance: np.ndarray, rays: np.ndarray, look: Look, gain: float, rng
         mosaic[0::2, 1::2] = image[0::2, 1::2, 1]
         mosaic[1::2, 0::2] = image[1::2, 0::2, 1]
         mosaic[1::2, 1::2] = image[1::2, 1::2, 0]
+        if vignette is not None:
+            mosaic *= vignette
         if noisy:
             sigma = np.sqrt(np.maximum(mosaic, 0.0) * np.float32(shot) + np.float32(look.read_noise ** 2))
             mosaic += sigma * rng.standard_normal(mosaic.shape, dtype=np.float32)
         levels = np.clip(mosaic * (_LINEAR_LEVELS - 1) + 0.5, 0, _LINEAR_LEVELS - 1).astype(np.uint16)
         linear = _smooth_chroma(cv2.cvtColor(levels, cv2.COLOR_BayerBG2BGR_EA), 1.5)
     else:
+        if vignette is not None:
+            image *= vignette[..., None]
         if noisy:
             sigma = np.sqrt(np.maximum(image, 0.0) * np.float32(shot) + np.float32(look.read_noise ** 2))
             image = image + sigma * rng.standard_normal(image.shape, dtype=np.float32)

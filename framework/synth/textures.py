@@ -50,6 +50,10 @@ def _pts(points_tex: np.ndarray) -> np.ndarray:
 def _blend(albedo: np.ndarray, mask: np.ndarray, colour: np.ndarray, opacity: float = 1.0) -> None:
     """In place: ``albedo = albedo (1 - a) + colour a`` with ``a = opacity * mask``; only
     where the mask is non-zero (most layers cover a small part of the surface)."""
+    if not albedo.flags.c_contiguous:  # a view: reshape would copy, so blend it whole
+        a = (mask * np.float32(opacity))[..., None]
+        albedo += a * (np.asarray(colour, np.float32) - albedo)
+        return
     flat_mask = mask.reshape(-1)
     where = np.flatnonzero(flat_mask > 1e-4)
     if where.size == 0:
@@ -187,7 +191,7 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
                           [int(rng.integers(5))]) * np.float32(rng.uniform(0.92, 1.05))
     albedo = _flat(shape, base)
     mottle = value_noise(rng, shape, 8 * px)
-    _tint(albedo, mottle, 0.05)
+    _tint(albedo, mottle, 0.03)
     albedo[..., 2] *= 1.0 + np.float32(0.04) * value_noise(rng, shape, 15 * px)  # redder patches
     pores = smoothstep(1.6, 2.4, fractal_noise(rng, shape, 0.35 * px, octaves=2))
     _tint(albedo, pores, -0.12)
@@ -197,7 +201,7 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
         w = stretched_noise(rng, shape, 6 * px, max(0.25 * px, 1.5), angle + k * rng.uniform(0.9, 1.4))
         wrinkles += np.clip(1.0 - np.abs(w) * 4.0, 0.0, 1.0) ** 2
     _tint(albedo, wrinkles, -0.04)
-    bump = -pores * np.float32(0.01) - wrinkles * np.float32(0.015) + mottle * np.float32(0.05)
+    bump = -pores * np.float32(0.01) - wrinkles * np.float32(0.015) + mottle * np.float32(0.02)
     if rng.random() < 0.6:
         heading = rng.uniform(0, 2 * np.pi)
         length = rng.uniform(15, 40)
@@ -205,12 +209,12 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
         start = entry_uv + offset - 0.5 * length * np.array([np.cos(heading), np.sin(heading)])
         cut = _random_walk(rng, start, heading, length, 0.3, 0.02)
         cut_tex = grid.to_local(cut)
-        width = rng.uniform(0.25, 0.6) * px
-        lips = cv2.GaussianBlur(_draw_curves(shape, [cut_tex], [3 * width]), (0, 0), width)
+        width = rng.uniform(0.1, 0.22) * px
+        lips = cv2.GaussianBlur(_draw_curves(shape, [cut_tex], [4 * width]), (0, 0), 2 * width)
         core = _draw_curves(shape, [cut_tex], [width])
-        _blend(albedo, core, srgb_to_linear((120, 50, 45)), 0.8)
-        _tint(albedo, lips, -0.08)
-        bump += lips * np.float32(0.12) - core * np.float32(0.2)
+        _blend(albedo, core, srgb_to_linear((150, 72, 66)), 0.6)
+        _tint(albedo, lips, -0.05)
+        bump += lips * np.float32(0.05) - core * np.float32(0.05)
     holes = int(rng.integers(0, 7))
     if holes:
         centres = grid.to_local(rng.uniform(-25, 25, (holes, 2)) + entry_uv)
@@ -311,12 +315,13 @@ def porcine(rng: np.random.Generator, grid: Grid) -> Material:
 
 def add_puncture(material: Material, grid: Grid, entry_uv: np.ndarray, direction_uv: np.ndarray, radius: float,
                  colour: np.ndarray) -> None:
-    """In place: the hole the thread disappears into - a dark, slightly elongated spot a little
-    wider than the thread just beyond the entry point, in a shallow dimple."""
+    """In place: the hole the thread disappears into - a dark, slightly elongated spot about as
+    wide as the thread just beyond the entry point (where the tube dips under), in a shallow
+    dimple."""
     px = 1.0 / grid.spacing
     rows, cols = material.albedo.shape[:2]
     direction = np.asarray(direction_uv, float)
-    centre = grid.to_local((np.asarray(entry_uv) + 0.6 * radius * direction)[None])[0]
+    centre = grid.to_local((np.asarray(entry_uv) + 2.2 * radius * direction)[None])[0]
     half = int(np.ceil(10 * radius * px)) + 4
     c0, r0 = int(centre[0]) - half, int(centre[1]) - half
     c1, r1 = c0 + 2 * half + 1, r0 + 2 * half + 1
@@ -326,7 +331,7 @@ def add_puncture(material: Material, grid: Grid, entry_uv: np.ndarray, direction
     local = centre - np.array([c0, r0])
     shape = (2 * half + 1, 2 * half + 1)
     angle = np.arctan2(direction[1], direction[0]) - grid.angle
-    spot = _draw_ellipses(shape, local[None], np.array([[1.6 * radius * px, 1.25 * radius * px]]), np.array([angle]))
+    spot = _draw_ellipses(shape, local[None], np.array([[1.5 * radius * px, 1.1 * radius * px]]), np.array([angle]))
     spot = cv2.GaussianBlur(spot, (0, 0), 0.3 * radius * px + 0.5)
     halo = _draw_ellipses(shape, local[None], np.array([[4 * radius * px, 3 * radius * px]]), np.array([angle]))
     halo = cv2.GaussianBlur(halo, (0, 0), 1.5 * radius * px + 0.5)
