@@ -190,14 +190,42 @@ def refine_centerline(
     return points
 
 
+def ridge_halfwidth(
+    points: np.ndarray, normals: np.ndarray, response: np.ndarray, *, level: float = 0.5,
+    halfwidth: float = 8.0, step: float = 0.25,
+) -> float:
+    """The response's half-width across the thread: the median over the points of half the width
+    of the run of the profile along the normal that stays at or above ``level`` times its peak."""
+    if len(points) == 0:
+        return 0.0
+    offsets = np.arange(-halfwidth, halfwidth + step / 2, step)
+    profile = sample_cubic(response, points[:, None, :] + offsets[None, :, None] * normals[:, None, :])
+    peak = profile.max(axis=1, keepdims=True)
+    above = profile >= level * np.maximum(peak, 1e-12)
+    # the run through the profile's peak (not other structures further out in the window)
+    index = np.argmax(profile, axis=1)
+    widths = []
+    for row, i in zip(above, index):
+        lo = i
+        while lo > 0 and row[lo - 1]:
+            lo -= 1
+        hi = i
+        while hi < len(row) - 1 and row[hi + 1]:
+            hi += 1
+        widths.append((hi - lo + 1) * step)
+    return float(np.median(widths)) / 2
+
+
 def locate_end(
     centerline: np.ndarray,
     response: np.ndarray,
     *,
     level: float = 0.5,
+    cap: bool = True,
     search_px: float = 12.0,
-    extend_px: float = 8.0,
+    extend_px: float = 10.0,
     reference_px: float = 40.0,
+    hold_px: float = 2.0,
     step: float = 0.25,
 ) -> np.ndarray:
     """Place the far end of a centreline where the thread ends along its axis.
@@ -205,9 +233,16 @@ def locate_end(
     The thread's ridge level R is the median response on the centreline over the ``reference_px``
     before the last ``search_px``. From ``search_px`` before the current end (or, if the response
     there is already below ``level``·R, from the last point above it) the response is followed
-    outwards along the centreline and then straight on along the end tangent for ``extend_px``;
-    the end is where it first falls below ``level``·R (linear interpolation between samples). The
-    centreline is cut there or extended to there. If the response never falls, the end is kept.
+    outwards along the centreline and then straight on along the end tangent for ``extend_px``,
+    to where it falls below ``level``·R and stays below for ``hold_px`` (linear interpolation
+    between samples).
+
+    That is where the response's half-level contour closes round the end. The contour wraps the
+    thread's body and its blur alike on every side, so across the thread it lies a half-width ρ
+    from the centreline (`ridge_halfwidth`, measured on the same stretch), and round the rounded
+    end it lies ρ past the centreline's end; with ``cap`` the end is put ρ back inside. The
+    centreline is cut at the end or extended straight to it. If the response never falls, the
+    end is kept.
     """
     points = np.asarray(centerline, dtype=np.float64)
     if len(points) < 3:
@@ -215,8 +250,10 @@ def locate_end(
     s = _arc_length(points)
     length = s[-1]
     ref = (s >= length - search_px - reference_px) & (s <= length - search_px)
-    values = sample_bilinear(response, points)
-    ridge = float(np.median(values[ref] if ref.sum() >= 3 else values))
+    if ref.sum() < 3:
+        ref = np.ones(len(points), dtype=bool)
+    values = sample_cubic(response, points)
+    ridge = float(np.median(values[ref]))
     if ridge <= 0:
         return points.copy()
     threshold = level * ridge
@@ -230,7 +267,7 @@ def locate_end(
     axis[inside, 0] = np.interp(axis_s[inside], s, points[:, 0])
     axis[inside, 1] = np.interp(axis_s[inside], s, points[:, 1])
     axis[~inside] = points[-1] + (axis_s[~inside] - length)[:, None] * tangent
-    profile = sample_bilinear(response, axis)
+    profile = sample_cubic(response, axis)
     above = profile >= threshold
     start = int(np.searchsorted(axis_s, max(length - search_px, 0.0)))
     if not above[start]:
@@ -238,13 +275,24 @@ def locate_end(
         if len(earlier) == 0:
             return points.copy()
         start = int(earlier[-1])
-    below = np.flatnonzero(~above[start:])
-    if len(below) == 0:
+    hold = max(int(round(hold_px / step)), 1)
+    # a sample below the level, with the next `hold` samples (those there are) below too
+    below = ~above[start:]
+    run = np.convolve(below[::-1].astype(int), np.ones(hold, int), mode="full")[: len(below)][::-1]
+    stays = below & ((run >= hold) | (np.arange(len(below)) > len(below) - hold))
+    found = np.flatnonzero(stays)
+    if len(found) == 0:
         return points.copy()
-    j = start + int(below[0])  # first sample below; j - 1 is above
+    j = start + int(found[0])  # first sample below; j - 1 is above
     v0, v1 = profile[j - 1], profile[j]
-    frac = (v0 - threshold) / (v0 - v1) if v0 != v1 else 0.0
-    end_s = axis_s[j - 1] + frac * step
-    end_point = axis[j - 1] + frac * (axis[j] - axis[j - 1])
+    end_s = axis_s[j - 1] + ((v0 - threshold) / (v0 - v1) if v0 != v1 else 0.0) * step
+    if cap:
+        normals = unit_normals(smooth_polyline(points, 2.0))
+        rho = ridge_halfwidth(points[ref], normals[ref], response, level=level)
+        end_s = max(end_s - rho, axis_s[start])
+    if end_s <= length:
+        end_point = np.array([np.interp(end_s, s, points[:, 0]), np.interp(end_s, s, points[:, 1])])
+    else:
+        end_point = points[-1] + (end_s - length) * tangent
     keep = s < end_s - 1e-9
     return np.vstack([points[keep], end_point])

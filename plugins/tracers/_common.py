@@ -84,11 +84,13 @@ def quick_pixels(
     pixels: np.ndarray,
     max_slope: float,
     *,
+    max_time: float = np.inf,
     around: tuple[int, int] | None = None,
     radius: int = 0,
 ) -> np.ndarray:
     """The subset of ``pixels`` (optionally only within ``radius`` of ``around``) whose arrival
-    slope is at most ``max_slope``: the pixels the front crossed at the thread's pace."""
+    slope is at most ``max_slope`` (the pixels the front crossed at the thread's pace) and whose
+    arrival time is at most ``max_time``."""
     h, w = pixels.shape
     if around is None:
         x0, y0, x1, y1 = 0, 0, w, h
@@ -99,7 +101,7 @@ def quick_pixels(
     xs, ys = xs + x0, ys + y0
     out = np.zeros_like(pixels)
     if len(xs):
-        keep = arrival_slope(time, xs, ys) <= max_slope
+        keep = (arrival_slope(time, xs, ys) <= max_slope) & (time[ys, xs] <= max_time)
         out[ys[keep], xs[keep]] = True
     return out
 
@@ -107,7 +109,7 @@ def quick_pixels(
 def finish(
     contour: np.ndarray,
     response: np.ndarray,
-    thread: ThreadComponent,
+    mask: np.ndarray,
     p: TracerParams,
     *,
     turning_point: np.ndarray | None = None,
@@ -116,7 +118,7 @@ def finish(
     """Check the traced pixel path and turn it into the refined centreline."""
     if len(contour) < 2 or polyline_length(contour.astype(np.float64)) < p.min_length_px:
         raise ReconstructionError(f"the traced path is too short ({len(contour)} px, need {p.min_length_px:g})")
-    off = off_thread_fraction(contour, thread.region)
+    off = off_thread_fraction(contour, mask, p.bridge_px)
     if off > p.max_off_thread:
         raise ReconstructionError(f"the traced path leaves the thread ({off:.0%} of it off the mask)")
     centerline = refine_centerline(

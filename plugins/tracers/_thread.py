@@ -93,12 +93,18 @@ def end_in_roi(
     return found[0] + x0, found[1] + y0
 
 
-def off_thread_fraction(path: np.ndarray, region: np.ndarray) -> float:
-    """The fraction of the path's pixels that lie outside ``region``."""
+def off_thread_fraction(path: np.ndarray, mask: np.ndarray, margin: int = 2) -> float:
+    """The fraction of the path's pixels farther than ``margin`` px (a disk) from every mask pixel."""
     path = np.asarray(path, dtype=np.int64)
     if len(path) == 0:
         return 1.0
-    return float(1.0 - region[path[:, 1], path[:, 0]].mean())
+    h, w = mask.shape
+    x0, y0 = max(int(path[:, 0].min()) - margin, 0), max(int(path[:, 1].min()) - margin, 0)
+    x1, y1 = min(int(path[:, 0].max()) + margin + 1, w), min(int(path[:, 1].max()) + margin + 1, h)
+    crop = np.asarray(mask[y0:y1, x0:x1], dtype=np.uint8)
+    if margin > 0:
+        crop = cv2.dilate(crop, _disk(margin))
+    return float(1.0 - crop[path[:, 1] - y0, path[:, 0] - x0].astype(bool).mean())
 
 
 def local_halfwidth(pixels: np.ndarray, center: tuple[int, int], radius: int = 12) -> float:

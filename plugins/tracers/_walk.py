@@ -68,6 +68,40 @@ def _quickest_on_ring(
     return float(best), bx, by
 
 
+def _step_on_ring(
+    time: np.ndarray,
+    frozen: np.ndarray,
+    x: int,
+    y: int,
+    ring: tuple[tuple[int, int], ...],
+    response: np.ndarray,
+    window: float,
+) -> tuple[float, int, int]:
+    """eq. 22 with ties: among the non-frozen ring pixels whose arrival time is within ``window``
+    of the smallest, the one with the highest ``response``."""
+    h, w = time.shape
+    cands = []
+    best = np.inf
+    for dx, dy in ring:
+        nx, ny = x + dx, y + dy
+        if 0 <= nx < w and 0 <= ny < h and not frozen[ny, nx]:
+            t = float(time[ny, nx])
+            if t < np.inf:  # NaN and inf are never candidates
+                cands.append((t, nx, ny))
+                if t < best:
+                    best = t
+    if not cands:
+        return np.inf, -1, -1
+    limit = best + window
+    top, bx, by, bt = -np.inf, -1, -1, best
+    for t, nx, ny in cands:
+        if t <= limit:
+            r = response[ny, nx]
+            if r > top:
+                top, bx, by, bt = r, nx, ny, t
+    return bt, bx, by
+
+
 def join_pixels(points: np.ndarray) -> np.ndarray:
     """Join consecutive pixels with straight 8-connected runs, so steps longer than one pixel
     become a connected pixel path. (N, 2) int → (M, 2) int64."""
@@ -113,6 +147,8 @@ def front_propagation(
     step: int = 1,
     thread: np.ndarray | None = None,
     max_off_thread: int = 8,
+    response: np.ndarray | None = None,
+    tie: float = 0.0,
     max_steps: int | None = None,
 ) -> FrontPropagation:
     """Front propagation from the tip with the growing frozen set (Section IV-C, eq. 22, Fig. 4-5).
@@ -133,6 +169,13 @@ def front_propagation(
     does not turn round the far end, the walk leaves the thread there and climbs on into the
     background. After more than ``max_off_thread`` consecutive steps off ``thread`` it stops, and
     the last point on the thread is the turning point.
+
+    ``response`` with ``tie`` > 0 breaks near-ties of eq. 22 by the filter response: candidates
+    whose arrival time is within ``tie`` times a typical step's increase (the median of the
+    walk's last increases) of the smallest are equally quick, and the one on the strongest ridge
+    wins. Where the potential saturates over the whole thread (a capped
+    potential, or a wide thread) the arrival map alone cannot tell the centreline from the
+    thread's flanks, nor the thread from a fainter line crossing it; the response can.
     """
     time = np.asarray(time)
     if time.ndim != 2:
@@ -150,8 +193,16 @@ def front_propagation(
     sorted_times = [float(time[y, x])]
     last_on_thread, off_run = 0, 0
     reason, turning = "max-steps", None
+    ties = response is not None and tie > 0
+    increases: list[float] = []  # the walk's recent positive step increases
     for _ in range(max_steps):
-        best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
+        if ties and increases:
+            window = tie * float(np.median(increases[-16:]))
+            best, bx, by = _step_on_ring(time, frozen, x, y, ring, response, window)  # type: ignore[arg-type]
+        else:
+            best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
+        if best > sorted_times[0] and bx >= 0 and best - float(time[y, x]) > 0:
+            increases.append(best - float(time[y, x]))
         frozen[max(y - step, 0) : y + step + 1, max(x - step, 0) : x + step + 1] = True
         if bx < 0:
             reason = "dead-end"

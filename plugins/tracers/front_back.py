@@ -26,6 +26,7 @@ class FrontBackParams(TracerParams):
     chi: int = Field(10, ge=1, le=1000, description="turning-point tolerance χ: stop when this many path points have larger arrival times than the current one (Fig. 5)")
     roi_size_px: int = Field(41, ge=3, le=401, description="side (px) of the region of interest around the turning point in which the end is refined")
     step_px: int | None = Field(None, ge=1, le=20, description="walk step radius r (candidates on the ring at distance r, the (2r+1)² square frozen); 1 is the paper's 8-neighbour rule; None: the thread's half-width near the tip + 1")
+    tie: float = Field(1.0, ge=0, le=10, description="front propagation: candidates whose arrival-time increase is within (1 + tie) times the smallest tie, and the strongest filter response among them wins (0: eq. 22 alone)")
     max_off_thread_px: float = Field(8.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread's mask (needed with a ridge potential, whose front does not turn round the end)")
 
 
@@ -44,10 +45,10 @@ def trace_front_back(
     2. front propagation from the tip (eq. 22, frozen set, Fig. 4) to the turning point p_turn
        (tolerance χ, Fig. 5), or to where the walk leaves the thread (`front_propagation`);
     3. end refinement: in the RoI of side ``roi_size_px`` centred on p_turn, the end p_e is the
-       pixel of the tip's mask component with the largest arrival time among those the front
-       crossed at the thread's pace (arrival-map slope at most ``max_slowdown`` times the median
-       slope along the front walk) — the far end along the thread, not its slow blurred rim nor
-       clutter stuck to it;
+       mask pixel with the largest arrival time among those the front crossed at the thread's
+       pace (arrival-map slope at most ``max_slowdown`` times the median slope along the front
+       walk, eq. 12) and reached no later than the thread's pace allows from p_turn — the far end
+       along the thread, not its slow blurred rim nor clutter behind a slow gap;
     4. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
     5. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
        accuracy (`refine_centerline`), and its end placed where the response along the axis
@@ -63,18 +64,22 @@ def trace_front_back(
     thread = find_thread(mask, tip_px, p)
     step = p.step_px if p.step_px is not None else walk_step(thread)
     front = front_propagation(
-        time, tip_px, p.chi, step=step, thread=thread.pixels,
-        max_off_thread=math.ceil(p.max_off_thread_px / step),
+        time, tip_px, p.chi, step=step, thread=mask,
+        max_off_thread=math.ceil(p.max_off_thread_px / step), response=response, tie=p.tie,
     )
     walked = front.path[1 : front.turning_index + 1]
     pace = float(np.median(arrival_slope(time, walked[:, 0], walked[:, 1]))) if len(walked) else np.inf
     turning = (int(front.path[front.turning_index, 0]), int(front.path[front.turning_index, 1]))
-    candidates = quick_pixels(time, thread.pixels, pace * p.max_slowdown, around=turning, radius=p.roi_size_px // 2)
+    # reachable from the turning point at the thread's pace: not clutter behind a slow gap
+    reach = float(time[turning[1], turning[0]]) + p.roi_size_px * p.max_slowdown * pace
+    candidates = quick_pixels(
+        time, mask, pace * p.max_slowdown, max_time=reach, around=turning, radius=p.roi_size_px // 2
+    )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:
         raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
     contour = back_propagation(time, end, step=step)
-    return finish(contour, response, thread, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
+    return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
 
 
 class FrontBack(Tracer):

@@ -62,7 +62,7 @@ def trace_geodesic(
     if end is None:
         raise ReconstructionError("the front reached no pixel of the tip's thread")
     contour = descent_path(time, end)
-    return finish(contour, response, thread, p)
+    return finish(contour, response, mask, p)
 
 
 class Geodesic(Tracer):

@@ -69,13 +69,37 @@ def test_refinement_is_not_pulled_onto_a_neighbouring_strand():
 
 @pytest.mark.parametrize("end_x", [40.0, 40.4, 37.7])
 def test_locate_end_finds_where_the_response_falls(end_x):
-    # along the axis the response is a smooth step through half height at end_x
+    # along the axis the response is a smooth step through half height at end_x (a flat end)
     h, w = 30, 70
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
     response = (np.exp(-0.5 * ((yy - 15) / 1.5) ** 2) / (1 + np.exp((xx - end_x) / 0.8))).astype(np.float32)
     for stop in (end_x - 5, end_x + 4):  # traced too short, then too long
         centerline = resample_polyline(np.array([[5.0, 15.0], [stop, 15.0]]), 1.0)
-        out = locate_end(centerline, response, level=0.5)
+        out = locate_end(centerline, response, level=0.5, cap=False)
         assert abs(out[-1, 0] - end_x) < 0.15, (stop, out[-1])
         assert np.allclose(out[:, 1], 15.0)
         assert abs(polyline_length(out) - (end_x - 5)) < 0.15
+
+
+@pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5])
+def test_locate_end_takes_the_round_cap_off(sigma):
+    # the response falls with the distance to the centreline segment, round its end as across
+    # it: its half-level contour passes ρ beyond the end, and the end goes back by ρ
+    end = np.array([40.3, 15.2])
+    curve = dense_polyline(np.array([[5.0, 15.2], end]))
+    response = ridge_response((30, 70), curve, sigma)
+    for stop in (35.0, 44.0):
+        centerline = resample_polyline(np.array([[5.0, 15.0], [stop, 15.0]]), 1.0)
+        out = locate_end(centerline, response)
+        assert np.hypot(*(out[-1] - end)) < 0.3, (stop, out[-1])
+        without = locate_end(centerline, response, cap=False)
+        assert abs(without[-1, 0] - end[0] - sigma * np.sqrt(2 * np.log(2))) < 0.3
+
+
+def test_locate_end_ignores_a_short_dip():
+    curve = dense_polyline(np.array([[5.0, 15.0], [45.0, 15.0]]))
+    response = ridge_response((30, 70), curve, 1.2)
+    response[:, 37] *= 0.3  # a one-pixel highlight 8 px before the end
+    centerline = resample_polyline(np.array([[5.0, 15.0], [45.0, 15.0]]), 1.0)
+    out = locate_end(centerline, response)
+    assert abs(out[-1, 0] - 45.0) < 0.3

@@ -1,0 +1,101 @@
+"""Benchmark the tracers on synthetic scenes (paper Tables III-IV): end error, 2D centreline
+error, success rate and time per trace, for front-back and geodesic.
+
+    .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
+
+Each scene is rendered, rectified, filtered (Frangi, the ridge potential) and marched (MFMM, early
+stop on the mask) once per view; both tracers then run on the same arrival map from the truth
+tip. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
+means are over the successful traces; time is the tracer alone, best of 3.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from helpers.tracer_scenes import OutOfFrame, prepare_view, scores  # noqa: E402
+
+from suturekit.framework.errors import ReconstructionError  # noqa: E402
+from suturekit.framework.synth import SCENARIOS, generate_scene  # noqa: E402
+from suturekit.plugins.tracers import trace_front_back, trace_geodesic  # noqa: E402
+
+TRACERS = {"front-back": trace_front_back, "geodesic": trace_geodesic}
+SUCCESS_END_PX = 10.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--per-scenario", type=int, default=3)
+    parser.add_argument("--size", default="1280x720")
+    parser.add_argument("--seed", type=int, default=100)
+    parser.add_argument("--scenario", action="append", help="only these scenarios")
+    parser.add_argument("--potential", default="ridge", choices=("ridge", "boundary"))
+    parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
+    args = parser.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+    results: dict[str, list[dict]] = {name: [] for name in TRACERS}
+    skipped: list[str] = []
+    for scenario in args.scenario or SCENARIOS:
+        for k in range(args.per_scenario):
+            seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
+            scene = generate_scene(seed, scenario, size=size)
+            for view_name in ("left", "right"):
+                try:
+                    view = prepare_view(scene, view_name, potential=args.potential)
+                except OutOfFrame as exc:
+                    skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
+                    continue
+                for name, fn in TRACERS.items():
+                    row = {"scenario": scenario, "seed": seed, "view": view_name}
+                    try:
+                        trace = fn(view.time, view.response, view.mask, view.tip)
+                        row.update(scores(trace, view))
+                        best = np.inf
+                        for _ in range(3):
+                            t0 = time.perf_counter()
+                            fn(view.time, view.response, view.mask, view.tip)
+                            best = min(best, time.perf_counter() - t0)
+                        row["time_ms"] = 1e3 * best
+                        row["ok"] = row["end_px"] <= SUCCESS_END_PX
+                    except ReconstructionError as exc:
+                        row.update(ok=False, error=str(exc))
+                    results[name].append(row)
+                    if args.verbose:
+                        print(name, _line(row), flush=True)
+    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, {args.potential} potential)")
+    print(f"{'tracer':12s} {'success':>8s} {'end med':>8s} {'end p90':>8s} {'2D mean':>8s} {'2D max':>8s} {'ms/trace':>9s}")
+    for name, rows in results.items():
+        ok = [r for r in rows if r["ok"]]
+        end = np.array([r["end_px"] for r in ok]) if ok else np.array([np.nan])
+        mean2d = np.array([r["mean2d_px"] for r in ok]) if ok else np.array([np.nan])
+        max2d = np.array([r["max2d_px"] for r in ok]) if ok else np.array([np.nan])
+        ms = np.array([r["time_ms"] for r in rows if "time_ms" in r] or [np.nan])
+        print(
+            f"{name:12s} {len(ok) / len(rows):8.1%} {np.median(end):8.2f} {np.percentile(end, 90):8.2f} "
+            f"{mean2d.mean():8.3f} {max2d.mean():8.2f} {np.median(ms):9.1f}"
+        )
+        for r in rows:
+            if not r["ok"]:
+                print("   failed:", _line(r))
+    for line in skipped:
+        print("skipped (not a tracer failure):", line)
+
+
+def _line(row: dict) -> str:
+    head = f"{row['scenario']:14s} seed {row['seed']} {row['view']:5s}"
+    if "error" in row:
+        return f"{head} ERROR {row['error']}"
+    return (
+        f"{head} end {row['end_px']:6.2f} turn {row['turning_px']:6.1f} 2D mean {row['mean2d_px']:.3f} "
+        f"max {row['max2d_px']:.2f} {row.get('time_ms', float('nan')):.1f} ms"
+    )
+
+
+if __name__ == "__main__":
+    main()
