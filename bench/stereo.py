@@ -2,10 +2,12 @@
 
     .venv/bin/python bench/stereo.py [--seeds 10] [--length-mm 100]
 
-Threads are random smooth 3D curves ~200 mm in front of a realistic rig (f ~ 2000 px, 60 mm
-baseline, toe-in, roll, distortion; tests/helpers/stereo_rig.py), projected with
-cv2.projectPoints into both ORIGINAL images at ~1 px spacing, mapped to rectified pixels and fed
-to the matchers with no image processing. Noise models, added to the rectified centrelines:
+Threads: the truth of synthetic scenes (``--source synth``, suturekit.framework.synth, every
+scenario; its rigs converge ~10 degrees and the threads bend tightly), or random smooth 3D
+curves ~200 mm in front of the rig of tests/helpers/stereo_rig.py (``--source rig``: f ~ 2000
+px, 60 mm baseline, toe-in, roll, distortion). The truth centrelines (ORIGINAL pixels) are
+mapped to rectified pixels, resampled every pixel of their own arc in each view and fed to the
+matchers with no image processing. Noise models, added to the rectified centrelines:
 ``exact``; ``iid`` Gaussian per coordinate; ``correlated`` Gaussian smoothed along the arc (like
 a traced centreline's slow wobble). Prints, per configuration, the length error (mean |%| and
 worst %), the mean shape error (mm, distance to the true curve) and the time per reconstruction.
@@ -34,8 +36,15 @@ from helpers.stereo_rig import (
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.reconstruct import ReconstructParams, reconstruct
 from suturekit.framework.stereo import Rectification
+from suturekit.framework.synth import SCENARIOS, layout_scene
 from suturekit.plugins.matchers.interpolated import match_interpolated
 from suturekit.plugins.matchers.row_equal import match_row_equal
+
+
+def every_px(points: np.ndarray) -> np.ndarray:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    t = np.linspace(0.0, s[-1], int(np.ceil(s[-1])) + 1)
+    return np.column_stack([np.interp(t, s, points[:, k]) for k in range(2)])
 
 
 def noisy(points: np.ndarray, model: str, sigma: float, rng: np.random.Generator) -> np.ndarray:
@@ -51,10 +60,10 @@ def noisy(points: np.ndarray, model: str, sigma: float, rng: np.random.Generator
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--length-mm", type=float, default=100.0)
+    ap.add_argument("--length-mm", type=float, default=100.0, help="thread length (rig threads only)")
+    ap.add_argument("--source", choices=("synth", "rig"), default="synth",
+                    help="synth: the truth of suturekit.framework.synth scenes (all scenarios); rig: tests/helpers/stereo_rig.py")
     args = ap.parse_args()
-    calib = make_calibration()
-    rect = Rectification.from_calibration(calib)
     def interpolated(**kwargs):
         def match(left, right):
             m = match_interpolated(left, right, **kwargs)
@@ -67,9 +76,9 @@ def main() -> None:
         "interpolated(60)": interpolated(keypoints=60),
     }
     recon = {
-        "default(h=8)": ReconstructParams(),
+        "default(auto)": ReconstructParams(),
         "h=4": ReconstructParams(smoothing_px=4),
-        "h=12": ReconstructParams(smoothing_px=12),
+        "h=8": ReconstructParams(smoothing_px=8),
         "noise=0.3": ReconstructParams(noise_px=0.3),
         "interp-spline": ReconstructParams(smoothing=False),
         "polyline": ReconstructParams(polyline=True),
@@ -77,18 +86,29 @@ def main() -> None:
     noise_models = [("exact", 0.0), ("iid", 0.2), ("correlated", 0.3)]
     scenes = []
     for seed in range(args.seeds):
-        truth = random_thread(seed, length_mm=args.length_mm)
-        dense = densify_for_pixels(truth, calib, 1.0)
-        rl = rect.to_rect(project(calib, dense, "left"), "left")
-        rr = rect.to_rect(project(calib, dense, "right"), "right")
-        scenes.append((curve_length(truth), cKDTree(resample_by_arc(truth, 100001)), rl, rr))
-    print(f"{len(scenes)} threads of {args.length_mm:g} mm at ~200 mm; rig f={rect.focal_px:.0f} px (rectified), b={rect.baseline_mm:.1f} mm")
+        if args.source == "synth":
+            layout = layout_scene(seed, SCENARIOS[seed % len(SCENARIOS)], (50.0, 80.0, 100.0)[seed % 3])
+            truth = layout.truth()
+            rect = Rectification.from_calibration(layout.rig.calibration())
+            points, length = np.asarray(truth["points_mm"]), float(truth["length_mm"])
+            px = {v: np.asarray(truth[v]["centerline_px"]) for v in ("left", "right")}
+        else:
+            calib = make_calibration()
+            rect = Rectification.from_calibration(calib)
+            points = random_thread(seed, length_mm=args.length_mm)
+            length = curve_length(points)
+            dense = densify_for_pixels(points, calib, 0.5)
+            px = {v: project(calib, dense, v) for v in ("left", "right")}
+        # Each view resampled on its own, every pixel of its arc, as a tracer delivers it.
+        rl, rr = (every_px(rect.to_rect(px[v], v)) for v in ("left", "right"))
+        scenes.append((length, cKDTree(resample_by_arc(points, 20 * len(points))), rl, rr, rect))
+    print(f"{len(scenes)} {args.source} threads; noise added to the rectified centrelines")
     print(f"{'noise':<16} {'matcher':<18} {'curve':<14} {'|len err| %':>11} {'worst %':>8} {'shape mm':>9} {'ms':>6}")
     for model, sigma in noise_models:
         for mname, match in matchers.items():
             for rname, params in recon.items():
                 errs, shapes, times, failed = [], [], [], 0
-                for k, (length, tree, rl, rr) in enumerate(scenes):
+                for k, (length, tree, rl, rr, rect) in enumerate(scenes):
                     rng = np.random.default_rng(1000 + k)
                     left, right = noisy(rl, model, sigma, rng), noisy(rr, model, sigma, rng)
                     t0 = time.perf_counter()

@@ -10,17 +10,18 @@ left camera frame and its length:
 2. **Outliers.** Pairs whose rows differ (not on one epipolar line), whose depth is not positive,
    or whose disparity jumps away from what its neighbours along the thread predict.
 3. **Smoothing.** Noise inflates a polyline's length (zig-zags add length), so by default a
-   smoothing spline is fitted through the matches, one per coordinate of the disparity space
-   ``(u, v, d)`` against the arc length there: in that space the matching noise is about the same
-   in every coordinate, in pixels, while in millimetres it is several times larger in depth than
-   across. Its strength is a length, ``smoothing_px`` = h: the spline acts as the low-pass filter
-   ``S = 1 / (1 + (h omega)^4)`` along the arc, applied twice (Tukey's twicing, ``1 - (1 - S)^2``),
-   so noise wiggles (wavelengths of a few pixels) go while true bends (radius r) shrink by only
-   about ``(h / r)^8``. The default h is tied to the expected noise of a traced centreline
-   (tenths of a pixel, wandering over a few pixels: bench/stereo.py measures it). A fixed length
-   rather than a data-driven choice: generalised cross-validation takes slowly wandering
-   (correlated) noise for signal, and the length then grows by several per cent. Alternatively
-   ``noise_px`` sets the residual RMS the spline may leave (the discrepancy principle).
+   smoothing spline is fitted through the matches in the disparity space ``(u, v, d)``, against
+   the arc length there: in that space the matching noise is about the same in every
+   coordinate, in pixels (in millimetres it is several times larger in depth than across). Its
+   strength is a length, ``smoothing_px`` = h: the spline acts as the low-pass filter
+   ``S = 1 / (1 + (h omega)^4)`` along the arc, applied twice (Tukey's twicing,
+   ``1 - (1 - S)^2``), so noise wiggles go while true bends (radius r) shrink by only about
+   ``(h / r)^8``. By default (``"auto"``) h is the lightest one of a ladder at which the length
+   has settled (see `auto_smoothing_px`): tied to the noise actually present, none for exact
+   centrelines. Generalised cross-validation was tried and rejected: it takes slowly wandering
+   (correlated) noise of a traced centreline for signal, and the length grows by several per
+   cent. ``noise_px`` instead sets the residual RMS the spline may leave (the discrepancy
+   principle), for a known noise level.
 4. **Length.** The polyline length of the curve resampled densely (``resample_px``), in 3D.
 
 `reconstruct` is the entry point; `triangulate` and `polyline_length` are usable on their own.
@@ -57,12 +58,13 @@ class ReconstructParams(Params):
     )
     smoothing_px: float | Literal["auto"] = Field(
         "auto",
-        description="smoothing length h (pixels of arc in disparity space; 0.5 to 100): wiggles shorter than about 2*pi*h are removed, a bend of radius r shrinks by about (h/r)^8; 'auto': where the length is flattest as h grows",
+        description="smoothing length h (pixels of arc in disparity space; 0.5 to 100): wiggles shorter than about 2*pi*h are removed, a bend of radius r shrinks by about (h/r)^8; 'auto': the lightest h at which the length has settled",
     )
     noise_px: float | None = Field(
         None, gt=0, le=10,
         description="if set, the smoothing is chosen instead so that the spline leaves this residual RMS (pixels, per coordinate of u, v, disparity): the expected noise of the matches",
     )
+
     @field_validator("smoothing_px")
     @classmethod
     def _smoothing_range(cls, value):
@@ -200,13 +202,16 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     Exact data settle at once (the lightest smoothing); noisy data, correlated noise too,
     further along.
     """
+    # Below about half the spacing of the points every h interpolates them: the ladder starts there.
+    scale = max(1.0, 0.5 * float(np.median(np.diff(t))) / SMOOTHING_LADDER_PX[0])
+    ladder = [h * scale for h in SMOOTHING_LADDER_PX]
     lengths = np.array([
-        polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification)) for h in SMOOTHING_LADDER_PX
+        polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification)) for h in ladder
     ])
     change = np.abs(np.diff(lengths)) / np.maximum(lengths[1:], 1e-12)
     settled = np.flatnonzero(change < SETTLED_CHANGE)
     k = int(settled[0]) if len(settled) else int(np.argmin(change))
-    return SMOOTHING_LADDER_PX[k]
+    return ladder[k]
 
 
 def _curve(uvd: np.ndarray, params: ReconstructParams, rectification):

@@ -15,6 +15,14 @@ keeps every original pixel in view (with an invalid margin where the views do no
 The default, `DEFAULT_ALPHA` = 1, keeps the whole field of view, so a thread near the image
 border stays visible after rectification; the invalid margin is filled by replicating the border
 (``BORDER_REPLICATE``), so it never shows black edges that a ridge filter would take for a thread.
+The price is resolution on converging rigs: rectification turns both views towards each other's
+baseline, and fitting both whole views into one frame of the original size shrinks the focal
+length (by ~10 % at 4 degrees of toe-in, ~35 % for the synthetic scenes' ~10 degrees), while
+alpha = 0 can zoom in several times and crop most of the thread. The rectified camera is sized
+here, not by OpenCV: ``cv2.stereoRectify`` finds the views' extent from a handful of undistorted
+border points and returns a negative or tiny focal length where the distortion model does not
+invert there; we use many border points and drop those whose round trip fails (alpha = -1
+keeps OpenCV's own choice).
 
 Objects are cached (an LRU of a few entries keyed by calibration, image size and alpha), so
 ``Rectification.from_calibration`` is cheap to call once per stereo pair.

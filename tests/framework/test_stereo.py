@@ -173,3 +173,21 @@ def test_points_accept_a_single_point_and_empty_arrays():
     assert rect.to_original(np.empty((0, 2)), "right").shape == (0, 2)
     with pytest.raises(ValueError):
         rect.to_rect(np.zeros((3, 3)), "left")
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_synthetic_scene_rigs_rectify_with_every_pixel_kept(seed):
+    # The scene generator's rigs converge by ~10 degrees with strong distortion; on some of
+    # them cv2.stereoRectify's own sizing (alpha = 1) returns a negative focal length.
+    from suturekit.framework.synth import SCENARIOS, layout_scene
+
+    calib = layout_scene(seed, SCENARIOS[seed % len(SCENARIOS)], 80.0).rig.calibration()
+    rect = Rectification.from_calibration(calib)
+    w, h = calib.image_size
+    assert 0.3 * calib.K1[0, 0] < rect.focal_px < 1.2 * calib.K1[0, 0]
+    xs, ys = np.meshgrid(np.linspace(0, w - 1, 17), np.linspace(0, h - 1, 9))
+    grid = np.column_stack([xs.ravel(), ys.ravel()])
+    for view in ("left", "right"):
+        q = rect.to_rect(grid, view)
+        assert np.all((q > -0.5) & (q < np.array([w, h]) - 0.5))
+        assert np.abs(rect.to_original(q, view) - grid).max() <= 0.05
