@@ -191,8 +191,8 @@ def skin_pad(rng: np.random.Generator, grid: Grid, entry_uv: np.ndarray) -> Mate
                           [int(rng.integers(5))]) * np.float32(rng.uniform(0.92, 1.05))
     albedo = _flat(shape, base)
     mottle = value_noise(rng, shape, 8 * px)
-    _tint(albedo, mottle, 0.03)
-    albedo[..., 2] *= 1.0 + np.float32(0.04) * value_noise(rng, shape, 15 * px)  # redder patches
+    _tint(albedo, mottle, 0.012)
+    albedo[..., 2] *= 1.0 + np.float32(0.012) * value_noise(rng, shape, 20 * px)  # faintly redder patches
     pores = smoothstep(1.6, 2.4, fractal_noise(rng, shape, 0.35 * px, octaves=2))
     _tint(albedo, pores, -0.12)
     wrinkles = np.zeros(shape, np.float32)
@@ -266,11 +266,10 @@ def porcine(rng: np.random.Generator, grid: Grid) -> Material:
     albedo *= brightness[..., None]
     albedo[..., 0] *= 1.0 + np.float32(0.15) * hue
     albedo[..., 1] *= 1.0 - np.float32(0.08) * hue
-    veins = stretched_noise(rng, shape, 18 * px, 1.8 * px, fibre_angle + rng.normal(0, 0.15))
-    vein_width = rng.uniform(0.03, 0.08)
-    veins = 1.0 - smoothstep(0.0, vein_width * 2.0, np.abs(veins))
-    veins *= marbled
-    fat = np.maximum(bands, veins * np.float32(rng.uniform(0.2, 0.45)))
+    # marbling: fine fat flecks along the fibres where the meat is marbled
+    flecks = stretched_noise(rng, shape, 6 * px, 0.8 * px, fibre_angle + rng.normal(0, 0.15))
+    flecks = smoothstep(1.4, 2.2, flecks) * marbled
+    fat = np.maximum(bands, flecks * np.float32(rng.uniform(0.3, 0.6)))
     fat *= np.float32(rng.uniform(0.75, 0.92))
     fat_colour = srgb_to_linear([(240, 226, 210), (242, 232, 206), (236, 216, 206)][int(rng.integers(3))])
     grain = value_noise(rng, shape, 1.0 * px)
@@ -293,8 +292,8 @@ def porcine(rng: np.random.Generator, grid: Grid) -> Material:
             branch = _random_walk(rng, main[k], rng.uniform(0, 2 * np.pi), rng.uniform(3, 12), 0.25, 0.12)
             curves.append(branch * px)
             widths.append(0.5 * width * px)
-    vessels = cv2.GaussianBlur(_draw_curves(shape, curves, widths), (0, 0), 0.05 * px + 0.4)
-    _blend(albedo, vessels, srgb_to_linear([(120, 28, 36), (100, 34, 62)][int(rng.integers(2))]), rng.uniform(0.4, 0.75))
+    vessels = cv2.GaussianBlur(_draw_curves(shape, curves, widths), (0, 0), 0.12 * px + 0.5)  # under a film
+    _blend(albedo, vessels, srgb_to_linear([(130, 36, 44), (112, 42, 70)][int(rng.integers(2))]), rng.uniform(0.3, 0.6))
     # blood spots
     n = int(rng.integers(0, 6))
     if n:
