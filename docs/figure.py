@@ -51,7 +51,7 @@ def main() -> int:
         ax.set_title(f"{view} (crop)")
         ax.axis("off")
         if i == 0:
-            ax.legend(loc="lower left", fontsize=7)
+            ax.legend(loc="upper right", fontsize=7)
     ax = fig.add_subplot(1, 3, 3, projection="3d")
     pts = np.asarray(result["points_mm"])
     tp = np.asarray(truth["points_mm"])
@@ -59,6 +59,8 @@ def main() -> int:
     ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "-", color="red", lw=1.2, label=f"reconstructed {result['length_mm']:.1f} mm")
     ax.set_xlabel("X mm"), ax.set_ylabel("Y mm"), ax.set_zlabel("Z mm")
     ax.invert_zaxis()
+    span = np.ptp(np.vstack([pts, tp]), axis=0)
+    ax.set_box_aspect(np.maximum(span, 0.25 * span.max()))  # true proportions, depth kept visible
     ax.legend(fontsize=7)
     ax.set_title("3D centreline, left camera frame")
     fig.tight_layout()
