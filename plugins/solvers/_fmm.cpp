@@ -11,7 +11,7 @@
 //            "min"       the smaller of the two stencils' solutions (the paper's);
 //            "quadratic" both stencils' terms in one quadratic (as in Kroon's msfm2d);
 //            "aligned"   the solution of the stencil whose directions lie closer to the front's
-//                        normal (see Marcher::aligned).
+//                        normal (see Marcher::closer_to_diagonal).
 //
 // Every stencil leads to the same kind of equation. Along each of its two directions the upwind
 // term is g_k * max(T - v_k, 0)^2 with
@@ -137,15 +137,16 @@ class BandHeap {
     for (;;) {
       const size_t first = kArity * i + 1;
       if (first >= n) break;
-      const size_t last = std::min(first + kArity, n);
       size_t child = first;
-      double best = nodes_[first].time;
-      for (size_t c = first + 1; c < last; ++c)
-        if (nodes_[c].time < best) {
-          best = nodes_[c].time;
-          child = c;
-        }
-      if (best >= moving.time) break;
+      if (first + kArity <= n) {  // all four children: a two-level tournament
+        const size_t a = nodes_[first + 1].time < nodes_[first].time ? first + 1 : first;
+        const size_t b = nodes_[first + 3].time < nodes_[first + 2].time ? first + 3 : first + 2;
+        child = nodes_[b].time < nodes_[a].time ? b : a;
+      } else {
+        for (size_t c = first + 1; c < n; ++c)
+          if (nodes_[c].time < nodes_[child].time) child = c;
+      }
+      if (nodes_[child].time >= moving.time) break;
       place(i, nodes_[child]);
       i = child;
     }
@@ -248,7 +249,7 @@ __attribute__((always_inline)) inline Term direction_term(const Grid& grid, int6
 }
 
 // tan(27.4 deg)^2: beyond this angle between the front's normal and the nearest axis the rotated
-// stencil's second-order error is the smaller one (see Marcher::aligned); tan^2(2 theta) = 2.
+// stencil's second-order error is the smaller one (see Marcher::closer_to_diagonal); tan^2(2 theta) = 2.
 constexpr double kAlignedSwitch2 = 0.5176 * 0.5176;
 
 struct Marcher {

@@ -1,4 +1,5 @@
 """What the fast-marching solver plugins share: early stopping and the run adapter."""
+
 from __future__ import annotations
 
 from typing import Any, ClassVar, Literal
@@ -15,16 +16,27 @@ class MarchingParams(Params):
     stop: Literal["mask-component", "none"] = Field(
         "mask-component",
         description="stop once the thread mask's component holding the source is frozen "
-        "(mask-component; no early stop without a mask near the source), or march the whole image (none)",
+        "(mask-component; no early stop without a mask near the source), "
+        "or march the whole image (none)",
     )
     mask_dilation_px: int = Field(
-        3, ge=0, le=50, description="grow the mask by this radius before taking the source's component (a margin around the thread)"
+        3,
+        ge=0,
+        le=50,
+        description="grow the mask by this radius before taking the source's component "
+        "(a margin around the thread)",
     )
     snap_radius_px: float = Field(
-        10.0, ge=0, le=500, description="when the source is off the mask, use the component nearest to it within this radius"
+        10.0,
+        ge=0,
+        le=500,
+        description="when the source is off the mask, use the component nearest to it "
+        "within this radius",
     )
     max_time: float | None = Field(
-        None, gt=0, description="stop once arrival times exceed this (None: no limit); later pixels are inf"
+        None,
+        gt=0,
+        description="stop once arrival times exceed this (None: no limit); later pixels are inf",
     )
 
 
@@ -40,18 +52,30 @@ class MarchingSolver(Solver):
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
         p: MarchingParams = self.params  # type: ignore[assignment]
         potential = np.asarray(inputs["potential"], dtype=np.float64)
-        if potential.ndim != 2 or not (potential.size and potential.min() > 0 and potential.max() < np.inf):
-            raise ValueError("potential must be a non-empty 2-D array, finite and > 0 (speed = 1 / potential)")
+        if potential.ndim != 2 or not (
+            potential.size and potential.min() > 0 and potential.max() < np.inf
+        ):
+            raise ValueError(
+                "potential must be a non-empty 2-D array, finite and > 0 (speed = 1 / potential)"
+            )
         speed = 1.0 / potential
         source = np.asarray(inputs["source"], dtype=np.float64)
         stop_mask = None
         if p.stop == "mask-component":
             stop_mask = source_component(
-                inputs.get("mask"), source, dilation_px=p.mask_dilation_px, snap_radius_px=p.snap_radius_px
+                inputs.get("mask"),
+                source,
+                dilation_px=p.mask_dilation_px,
+                snap_radius_px=p.snap_radius_px,
             )
             if stop_mask is not None:
                 ctx.log("stop_mask", stop_mask)
         time = arrival_time(
-            speed, source, scheme=self.scheme, stop_mask=stop_mask, max_time=p.max_time, **self.marching_options()
+            speed,
+            source,
+            scheme=self.scheme,
+            stop_mask=stop_mask,
+            max_time=p.max_time,
+            **self.marching_options(),
         )
         return {"time": time}

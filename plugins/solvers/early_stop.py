@@ -4,6 +4,7 @@ The tracer only needs arrival times along the thread (Section IV-C), so marching
 the mask's connected component that holds the tip (with a margin) is frozen; on a thread that
 covers a small part of the image that is a small fraction of the full map's work.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -32,7 +33,9 @@ def source_component(
         raise ValueError(f"mask must be 2-D, got shape {region.shape}")
     region = np.ascontiguousarray(region != 0, dtype=np.uint8)
     if dilation_px > 0:
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilation_px + 1, 2 * dilation_px + 1))
+        disc = cv2.getStructuringElement(
+            cv2.MORPH_ELLIPSE, (2 * dilation_px + 1, 2 * dilation_px + 1)
+        )
         region = cv2.dilate(region, disc)
     seed = _nearest_on(region, source, snap_radius_px)
     if seed is None:

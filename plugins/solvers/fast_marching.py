@@ -62,6 +62,7 @@ segment from the source (P̃ interpolated bilinearly and integrated by the trape
 for a constant speed) and frozen before the march starts. The default is 2 for "mfmm" and 0 for
 "fmm" (the paper's Algorithm 1 as printed).
 """
+
 from __future__ import annotations
 
 import math
@@ -145,7 +146,9 @@ def _as_speed(speed: np.ndarray) -> np.ndarray:
     if array.dtype.kind not in _NUMERIC_KINDS:
         raise ValueError(f"speed must be a real numeric array, got dtype {array.dtype}")
     if array.ndim != 2:
-        raise ValueError(f"speed must be 2-D (H, W), got {array.ndim} dimensions (shape {array.shape})")
+        raise ValueError(
+            f"speed must be 2-D (H, W), got {array.ndim} dimensions (shape {array.shape})"
+        )
     if array.size == 0:
         raise ValueError(f"speed must not be empty, got shape {array.shape}")
     array = np.ascontiguousarray(array, dtype=np.float64)
@@ -178,15 +181,21 @@ def _as_source_pixels(sources: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     if points.shape == (2,):
         points = points[None, :]
     if points.ndim != 2 or points.shape[1] != 2:
-        raise ValueError(f"sources must be (N, 2) or (2,) positions (x, y), got shape {points.shape}")
+        raise ValueError(
+            f"sources must be (N, 2) or (2,) positions (x, y), got shape {points.shape}"
+        )
     if len(points) == 0:
         raise ValueError("sources is empty: give at least one (x, y)")
     points = points.astype(np.float64)
     if not np.isfinite(points).all():
-        raise ValueError(f"sources must be finite, got {points[~np.isfinite(points).all(axis=1)][0]}")
+        raise ValueError(
+            f"sources must be finite, got {points[~np.isfinite(points).all(axis=1)][0]}"
+        )
     pixels = np.floor(points + 0.5).astype(np.int64)  # nearest pixel, halves rounded up
     height, width = shape
-    outside = (pixels[:, 0] < 0) | (pixels[:, 0] >= width) | (pixels[:, 1] < 0) | (pixels[:, 1] >= height)
+    outside = (
+        (pixels[:, 0] < 0) | (pixels[:, 0] >= width) | (pixels[:, 1] < 0) | (pixels[:, 1] >= height)
+    )
     if outside.any():
         i = int(np.argmax(outside))
         raise ValueError(

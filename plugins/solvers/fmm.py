@@ -1,4 +1,5 @@
 """The paper's fast marching method (Section IV-A, eq. 13-14, Algorithm 1) as a solver plugin."""
+
 from __future__ import annotations
 
 from typing import Literal
@@ -11,7 +12,9 @@ from ._marching import MarchingParams, MarchingSolver
 
 class FMMParams(MarchingParams):
     order: Literal[1, 2] = Field(
-        1, description="1: first order (eq. 13-14); 2: eq. 19 where both upwind neighbours on a side are frozen and monotone"
+        1,
+        description="1: first order (eq. 13-14); 2: eq. 19 where both upwind neighbours on a "
+        "side are frozen and monotone",
     )
 
 
@@ -24,5 +27,5 @@ class FMM(MarchingSolver):
 
 
 @hookimpl
-def suturekit_register_plugins(register):  # noqa: ANN001 - the hook's callback
+def suturekit_register_plugins(register) -> None:
     register(FMM)

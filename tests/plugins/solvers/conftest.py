@@ -1,4 +1,5 @@
 """Reference solutions for the fast-marching tests: scikit-fmm and closed forms."""
+
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -49,14 +50,16 @@ def gradient_time(shape: tuple[int, int], source: tuple[int, int], k: float) -> 
     return np.arccosh(1.0 + k * k * r2 / (2.0 * speed_source * speed)) / k
 
 
-def gradient_geodesic_inside(shape: tuple[int, int], source: tuple[int, int], k: float) -> np.ndarray:
+def gradient_geodesic_inside(
+    shape: tuple[int, int], source: tuple[int, int], k: float
+) -> np.ndarray:
     """Pixels whose unbounded-plane geodesic from the source stays inside the image.
 
     Geodesics bulge towards the fast side (+x): they are arcs of circles centred on the line
     u = x + 1/k = 0 (or horizontal segments). Where the arc leaves the image the bounded problem's
     answer is not the closed form, for any solver, so errors are only measured elsewhere.
     """
-    height, width = shape
+    width = shape[1]
     x, y = grid(shape)
     u_p, u_s = x + 1.0 / k, source[0] + 1.0 / k
     dy = y - source[1]

@@ -1,4 +1,5 @@
 """Accuracy of `arrival_time` against scikit-fmm and closed-form solutions."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,7 +17,9 @@ def _perturbed_unit(shape: tuple[int, int]) -> np.ndarray:
     return 1.0 + 1e-9 * np.random.default_rng(0).standard_normal(shape)
 
 
-def _speed_case(name: str, shape: tuple[int, int], ref) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _speed_case(
+    name: str, shape: tuple[int, int], ref
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(speed, exact time, pixels where the exact time is the bounded problem's answer)."""
     source = _source(shape)
     if name == "unit":
@@ -50,7 +53,7 @@ def test_fmm_equals_scikit_fmm(case, order, ref):
 
 
 def test_fmm_first_order_is_the_paper_update(ref):
-    """Eq. 13-14 by hand on a 3x3 patch: the diagonal pixel gets (Mx + My + sqrt(2P² - (Mx-My)²))/2."""
+    """Eq. 13-14 by hand: the diagonal pixel gets (Mx + My + sqrt(2 P² - (Mx - My)²)) / 2."""
     speed = np.array([[1.0, 2.0, 1.0], [4.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
     time = arrival_time(speed, (0, 0), scheme="fmm", order=1)
     mx, my = 1 / 2.0, 1 / 4.0  # right and lower neighbours of the source
@@ -109,4 +112,6 @@ def test_source_seeding_is_exact_for_constant_speed(ref):
     source = (20, 17)
     time = arrival_time(speed, source, source_radius=3)
     block = np.s_[source[1] - 3 : source[1] + 4, source[0] - 3 : source[0] + 4]
-    np.testing.assert_allclose(time[block], ref.euclidean_time(shape, source)[block] / 2.5, rtol=1e-12)
+    np.testing.assert_allclose(
+        time[block], ref.euclidean_time(shape, source)[block] / 2.5, rtol=1e-12
+    )

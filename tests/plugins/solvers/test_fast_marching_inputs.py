@@ -1,4 +1,5 @@
 """`arrival_time`: input checking and conversion, early stopping."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,7 +19,9 @@ def _speed(shape=(30, 40), seed=0):
 def test_bad_speed_values(value, reason):
     speed = _speed()
     speed[7, 11] = value
-    with pytest.raises(ValueError, match=rf"speed must be finite and > 0: 1 pixel\(s\) {reason}.*x=11, y=7"):
+    with pytest.raises(
+        ValueError, match=rf"speed must be finite and > 0: 1 pixel\(s\) {reason}.*x=11, y=7"
+    ):
         arrival_time(speed, (3, 3))
 
 
@@ -93,7 +96,8 @@ def test_any_layout_and_dtype_gives_the_same_map(scheme):
         np.testing.assert_array_equal(arrival_time(variant, source, scheme=scheme), expected)
     single = speed.astype(np.float32)
     np.testing.assert_array_equal(
-        arrival_time(single, source, scheme=scheme), arrival_time(single.astype(np.float64), source, scheme=scheme)
+        arrival_time(single, source, scheme=scheme),
+        arrival_time(single.astype(np.float64), source, scheme=scheme),
     )
     integers = np.random.default_rng(1).integers(1, 5, (25, 33))
     for dtype in (np.int64, np.uint8, np.int16):
@@ -114,7 +118,9 @@ def test_sources_are_rounded_to_the_nearest_pixel():
 
 def test_duplicate_sources_are_one_source():
     speed = _speed()
-    np.testing.assert_array_equal(arrival_time(speed, [[5, 7], [5, 7], [5.2, 6.9]]), arrival_time(speed, (5, 7)))
+    np.testing.assert_array_equal(
+        arrival_time(speed, [[5, 7], [5, 7], [5.2, 6.9]]), arrival_time(speed, (5, 7))
+    )
 
 
 def test_output_is_a_fresh_float64_array():
@@ -153,7 +159,8 @@ def test_stop_mask_accepts_integers_and_an_empty_mask_stops_at_once():
     mask = np.zeros(speed.shape, np.uint8)
     mask[3, 3:9] = 1
     np.testing.assert_array_equal(
-        arrival_time(speed, (3, 3), stop_mask=mask), arrival_time(speed, (3, 3), stop_mask=mask.astype(bool))
+        arrival_time(speed, (3, 3), stop_mask=mask),
+        arrival_time(speed, (3, 3), stop_mask=mask.astype(bool)),
     )
     seeded = arrival_time(speed, (10, 10), stop_mask=np.zeros(speed.shape, bool), source_radius=1)
     assert np.isfinite(seeded).sum() == 9  # the source and its seeded block

@@ -1,4 +1,5 @@
 """Properties of `arrival_time` that hold for any input (hypothesis)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,8 +36,10 @@ def sources_in(draw, shape, max_count=1):
 def test_non_decreasing_along_rays(data, mode):
     """Constant speed (to 1e-9): the time grows along every straight ray from the source."""
     height, width = data.draw(st.integers(5, 64)), data.draw(st.integers(5, 64))
-    speed = data.draw(st.floats(0.1, 10.0)) * (1 + 1e-9 * np.random.default_rng(0).standard_normal((height, width)))
-    (sx, sy), = data.draw(sources_in((height, width)))
+    speed = data.draw(st.floats(0.1, 10.0)) * (
+        1 + 1e-9 * np.random.default_rng(0).standard_normal((height, width))
+    )
+    ((sx, sy),) = data.draw(sources_in((height, width)))
     scheme, order, combine = mode
     time = arrival_time(speed, (sx, sy), scheme=scheme, order=order, combine=combine)
     angle = data.draw(st.floats(0, 2 * np.pi))
@@ -60,7 +63,9 @@ def test_transpose_invariant(data, mode):
     sources = data.draw(sources_in(speed.shape, max_count=3))
     scheme, order, combine = mode
     time = arrival_time(speed, sources, scheme=scheme, order=order, combine=combine)
-    transposed = arrival_time(speed.T, sources[:, ::-1], scheme=scheme, order=order, combine=combine)
+    transposed = arrival_time(
+        speed.T, sources[:, ::-1], scheme=scheme, order=order, combine=combine
+    )
     np.testing.assert_allclose(transposed.T, time, rtol=1e-12, atol=1e-12)
 
 
@@ -80,7 +85,9 @@ def test_several_sources_are_the_minimum_of_single_sources(data):
     assert (joint >= nearest - slowest).all()
     if len(sources) > 1:
         far_from_meeting = singles[1] - nearest > 4 * slowest
-        np.testing.assert_allclose(joint[far_from_meeting], nearest[far_from_meeting], rtol=0, atol=5e-3 * slowest)
+        np.testing.assert_allclose(
+            joint[far_from_meeting], nearest[far_from_meeting], rtol=0, atol=5e-3 * slowest
+        )
     else:
         np.testing.assert_array_equal(joint, nearest)
 
@@ -122,7 +129,9 @@ def test_pixels_freeze_in_order_of_time(data, mode, quantile):
     scheme, order, combine = mode
     full = arrival_time(speed, sources, scheme=scheme, order=order, combine=combine)
     limit = float(np.quantile(full, quantile))
-    limited = arrival_time(speed, sources, scheme=scheme, order=order, combine=combine, max_time=limit)
+    limited = arrival_time(
+        speed, sources, scheme=scheme, order=order, combine=combine, max_time=limit
+    )
     within = full <= limit
     np.testing.assert_array_equal(limited[within], full[within])
     assert np.isinf(limited[~within]).all()

@@ -1,4 +1,5 @@
 """The fmm and mfmm solver plugins: registration, params, run, early stopping."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +16,9 @@ SHAPE = (120, 160)
 
 def _ctx():
     logged = {}
-    ctx = StageContext(stage="arrival", view="left", rng=np.random.default_rng(0), _logger=logged.__setitem__)
+    ctx = StageContext(
+        stage="arrival", view="left", rng=np.random.default_rng(0), _logger=logged.__setitem__
+    )
     return ctx, logged
 
 
@@ -82,9 +85,16 @@ def test_run_without_early_stop_is_arrival_time_of_the_inverse_potential(plugin)
     potential, mask, tip = _thread_scene()
     ctx, _ = _ctx()
     p = plugin.Params(stop="none")
-    out = plugin(p).run({"potential": potential.astype(np.float32), "source": tip, "mask": mask}, ctx)
-    options = {"order": p.order, **({"combine": p.combine, "source_radius": p.source_radius} if plugin is mfmm.MFMM else {})}
-    expected = arrival_time(1.0 / potential.astype(np.float32).astype(np.float64), tip, scheme=plugin.name, **options)
+    out = plugin(p).run(
+        {"potential": potential.astype(np.float32), "source": tip, "mask": mask}, ctx
+    )
+    options = {
+        "order": p.order,
+        **({"combine": p.combine, "source_radius": p.source_radius} if plugin is mfmm.MFMM else {}),
+    }
+    expected = arrival_time(
+        1.0 / potential.astype(np.float32).astype(np.float64), tip, scheme=plugin.name, **options
+    )
     np.testing.assert_array_equal(out["time"], expected)
     assert Solver.outputs["time"].type.check(out["time"]) is None
 
@@ -94,7 +104,9 @@ def test_mask_component_stops_early(plugin):
     potential, mask, tip = _thread_scene()
     ctx, logged = _ctx()
     stopped = plugin().run({"potential": potential, "source": tip, "mask": mask}, ctx)["time"]
-    full = plugin(plugin.Params(stop="none")).run({"potential": potential, "source": tip}, ctx)["time"]
+    full = plugin(plugin.Params(stop="none")).run({"potential": potential, "source": tip}, ctx)[
+        "time"
+    ]
     reached = np.isfinite(stopped)
     assert reached[mask].all()  # the whole thread, with its margin
     assert reached[logged["stop_mask"]].all()
@@ -108,16 +120,22 @@ def test_no_mask_or_no_mask_near_the_source_means_no_early_stop(plugin):
     ctx, logged = _ctx()
     assert np.isfinite(plugin().run({"potential": potential, "source": tip}, ctx)["time"]).all()
     far_tip = np.array([150.0, 110.0])
-    assert np.isfinite(plugin().run({"potential": potential, "source": far_tip, "mask": mask}, ctx)["time"]).all()
+    assert np.isfinite(
+        plugin().run({"potential": potential, "source": far_tip, "mask": mask}, ctx)["time"]
+    ).all()
     assert "stop_mask" not in logged
 
 
 @pytest.mark.parametrize("plugin", PLUGINS)
 def test_max_time_param(plugin):
-    potential, mask, tip = _thread_scene()
+    potential, _mask, tip = _thread_scene()
     ctx, _ = _ctx()
-    full = plugin(plugin.Params(stop="none")).run({"potential": potential, "source": tip}, ctx)["time"]
-    limited = plugin(plugin.Params(stop="none", max_time=5.0)).run({"potential": potential, "source": tip}, ctx)["time"]
+    full = plugin(plugin.Params(stop="none")).run({"potential": potential, "source": tip}, ctx)[
+        "time"
+    ]
+    limited = plugin(plugin.Params(stop="none", max_time=5.0)).run(
+        {"potential": potential, "source": tip}, ctx
+    )["time"]
     assert np.isinf(limited[full > 5.0]).all() and (limited[full <= 5.0] == full[full <= 5.0]).all()
 
 
