@@ -82,6 +82,13 @@ class RunRecording:
             "left": (np.zeros(3), R1.T),
             "right": (centre_right, calib.R.T @ R2.T),
         }
+        text = "\n".join(
+            [f"# Calibration ({calib.image_size[0]}x{calib.image_size[1]}, baseline {calib.baseline_mm:.3f} mm)"]
+            + [f"**{n}** = `{np.array2string(np.asarray(getattr(calib, n)), precision=6, separator=', ')}`  " for n in ("K1", "D1", "K2", "D2", "R", "T")]
+            + [f"**P1** (rectified) = `{np.array2string(np.asarray(rectification.P1), precision=4, separator=', ')}`  ",
+               f"**P2** (rectified) = `{np.array2string(np.asarray(rectification.P2), precision=4, separator=', ')}`"]
+        )
+        self.log("world/calibration", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         for view, (translation, rotation) in poses.items():
             path = f"world/cameras/{view}"
             self.log(path, rr.Transform3D(translation=translation, mat3x3=rotation), static=True)
