@@ -12,6 +12,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import ReconstructionError, SuturekitError, UsageError
 from .io import load_stereo, read_json
 from .pipeline import Pipeline
@@ -53,7 +55,10 @@ def run_scene(
     t0 = time.perf_counter()
     try:
         pipeline = make_pipeline(truth)
+        if pipeline.stage_of_kind("detector").plugin.name != "manual":
+            row.update(learned_tip=True, truth_tip_px={v: truth[v]["tip_px"] for v in ("left", "right")})
         left, right, calib = load_stereo(paths["left"], paths["right"], paths["calib"])
+        row["image_size"] = list(calib.image_size)
         cache = runner_cache if runner_cache is not None else {}
         runner = cache.get(pipeline.digest())
         if runner is None:
@@ -64,10 +69,46 @@ def run_scene(
         row["time_s"] = time.perf_counter() - t0
         return row
     row.update(score(output.result, truth, rng_seed=score_seed))
+    if row.get("learned_tip"):  # keep the chosen tips for the detection scores
+        row["detected_tip_px"] = {v: output.result[v]["tip_px"] for v in ("left", "right")}
     row["exit_status"] = 0
     row["time_s"] = time.perf_counter() - t0
     row["timings_s"] = output.result["timings_s"]
     return row
+
+
+def detection_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """Precision, recall, F1 (IoU >= 0.5 with the paper's 32 px boxes, Table II) and the median
+    tip error of the chosen tips, per scenario and overall; None when no row has a learned tip.
+    A run that failed before giving a tip counts as a missed tip."""
+    from .detection import detection_scores
+
+    scored = [r for r in rows if r.get("learned_tip") and "image_size" in r]
+    if not scored:
+        return None
+
+    def scores(group: list[dict[str, Any]]) -> dict[str, Any]:
+        preds, truths, sizes = [], [], []
+        for r in group:
+            for v in ("left", "right"):
+                if "detected_tip_px" in r:
+                    preds.append(np.array([[*r["detected_tip_px"][v], 1.0]]))
+                    truths.append(np.array([r["truth_tip_px"][v]]))
+                    sizes.append(tuple(r["image_size"]))
+                else:  # the run failed before giving a tip
+                    preds.append(np.zeros((0, 3)))
+                    truths.append(np.array([r["truth_tip_px"][v]]))
+                    sizes.append(tuple(r["image_size"]))
+        if not truths:
+            return {}
+        out = detection_scores(preds, truths, image_sizes=sizes)
+        out.pop("tip_errors_px", None)
+        return out
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in scored:
+        groups.setdefault(str(r.get("scenario")), []).append(r)
+    return {"overall": scores(scored), "scenarios": {k: scores(v) for k, v in sorted(groups.items())}}
 
 
 def evaluate(

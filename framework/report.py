@@ -126,6 +126,9 @@ def write_eval_report(out: Path, rows: Sequence[dict[str, Any]], summary: dict[s
     table = markdown_table(groups, "scenario")
     failures = [f"- {r['scene']}: {r.get('error', '')}" for r in rows if r.get("exit_status", 1) != 0]
     text = f"# {title}\n\n{table}\n"
+    detection = summary.get("detection")
+    if detection:
+        text += "\n## Tip detection (IoU >= 0.5, 32 px boxes at 640x480; Table II)\n\n" + detection_table(detection) + "\n"
     if failures:
         text += "\n## Failures\n\n" + "\n".join(failures) + "\n"
     text += "\n![length error](length_error.png)\n![2D error](centerline_error.png)\n"
@@ -136,6 +139,18 @@ def write_eval_report(out: Path, rows: Sequence[dict[str, Any]], summary: dict[s
     boxplot(out / "centerline_error.png", {k: _values(v_, "centerline_error_px") for k, v_ in scen.items()},
             "2D centreline error per scenario", "mean error px")
     return table
+
+
+def detection_table(detection: dict[str, Any]) -> str:
+    lines = ["| scenario | images | precision % | recall % | F1 % | median tip error px |", "|---|---|---|---|---|---|"]
+    groups = {**detection.get("scenarios", {}), "overall": detection.get("overall", {})}
+    for name, d in groups.items():
+        if not d:
+            continue
+        lines.append(
+            f"| {name} | {d['images']} | {100 * d['precision']:.2f} | {100 * d['recall']:.2f} | {100 * d['f1']:.2f} | {_fmt(d['median_tip_error_px'])} |"
+        )
+    return "\n".join(lines)
 
 
 def write_ablation_report(out: Path, ablation: Any, rows: Sequence[dict[str, Any]]) -> str:

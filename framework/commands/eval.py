@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..api import prepare_pipeline
-from ..evaluate import evaluate, find_scenes
+from ..evaluate import detection_summary, evaluate, find_scenes
 from ..io import write_json_atomic
 
 
@@ -39,6 +39,9 @@ def main(args: argparse.Namespace) -> int:
 
     rows = evaluate(scenes, make_pipeline, progress=True)
     summary = summarize(rows)
+    detection = detection_summary(rows)
+    if detection is not None:
+        summary["detection"] = detection
     out = Path(args.out)
     payload = {"pipeline": base.name, "config": base.config(), "oracle_tip": args.oracle_tip, "data": str(args.data), "summary": summary, "rows": rows}
     write_json_atomic(out / "eval.json", payload)

@@ -32,3 +32,21 @@ def test_eval_bad_data_folder(tmp_path, capsys):
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["eval", "--data", str(empty)]) == 2
+
+
+def test_detection_summary_counts_misses_and_failures():
+    from suturekit.framework.evaluate import detection_summary
+
+    truth = {"left": [100.0, 100.0], "right": [80.0, 100.0]}
+    rows = [
+        {"scenario": "light", "learned_tip": True, "truth_tip_px": truth, "image_size": [640, 480], "exit_status": 0,
+         "detected_tip_px": {"left": [101.0, 100.0], "right": [80.0, 160.0]}},  # right view: 60 px off, a miss
+        {"scenario": "dark", "learned_tip": True, "truth_tip_px": truth, "image_size": [640, 480], "exit_status": 1},
+    ]
+    det = detection_summary(rows)
+    assert det["scenarios"]["light"]["true_positives"] == 1 and det["scenarios"]["light"]["false_positives"] == 1
+    assert det["scenarios"]["dark"]["recall"] == 0.0
+    overall = det["overall"]
+    assert overall["images"] == 4 and overall["true_positives"] == 1 and overall["false_negatives"] == 3
+    assert overall["median_tip_error_px"] == 1.0
+    assert detection_summary([{"scenario": "x", "exit_status": 0}]) is None
