@@ -36,30 +36,36 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--scenario", action="append", help="only these scenarios")
     parser.add_argument("--potential", default="ridge", choices=("ridge", "boundary"))
+    parser.add_argument("--s", type=float, help="potential gain s (default: the framework's)")
+    parser.add_argument("--xi", type=float, help="potential offset ξ (default: the framework's)")
+    parser.add_argument("--w", type=float, help="potential constant w (default: the framework's)")
+    parser.add_argument("--threshold", type=float, default=0.05, help="mask threshold on the response")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     results: dict[str, list[dict]] = {name: [] for name in TRACERS}
     skipped: list[str] = []
+    potential_params = {k: v for k, v in (("s", args.s), ("xi", args.xi), ("w", args.w)) if v is not None}
     for scenario in args.scenario or SCENARIOS:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
             scene = generate_scene(seed, scenario, size=size)
             for view_name in ("left", "right"):
                 try:
-                    view = prepare_view(scene, view_name, potential=args.potential)
+                    view = prepare_view(scene, view_name, potential=args.potential, threshold=args.threshold,
+                                        potential_params=potential_params)
                 except OutOfFrame as exc:
                     skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
                     continue
                 for name, fn in TRACERS.items():
                     row = {"scenario": scenario, "seed": seed, "view": view_name}
                     try:
-                        trace = fn(view.time, view.response, view.mask, view.tip)
+                        trace = fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
                         row.update(scores(trace, view))
                         best = np.inf
                         for _ in range(3):
                             t0 = time.perf_counter()
-                            fn(view.time, view.response, view.mask, view.tip)
+                            fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
                             best = min(best, time.perf_counter() - t0)
                         row["time_ms"] = 1e3 * best
                         row["ok"] = row["end_px"] <= SUCCESS_END_PX
@@ -68,7 +74,7 @@ def main() -> None:
                     results[name].append(row)
                     if args.verbose:
                         print(name, _line(row), flush=True)
-    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, {args.potential} potential)")
+    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, {args.potential} potential {potential_params or 'defaults'}, threshold {args.threshold})")
     print(f"{'tracer':12s} {'success':>8s} {'end med':>8s} {'end p90':>8s} {'2D mean':>8s} {'2D max':>8s} {'ms/trace':>9s}")
     for name, rows in results.items():
         ok = [r for r in rows if r["ok"]]

@@ -221,7 +221,7 @@ def locate_end(
     response: np.ndarray,
     *,
     level: float = 0.5,
-    cap: bool = True,
+    inset: float = 1.0,
     search_px: float = 12.0,
     extend_px: float = 10.0,
     reference_px: float = 40.0,
@@ -286,10 +286,10 @@ def locate_end(
     j = start + int(found[0])  # first sample below; j - 1 is above
     v0, v1 = profile[j - 1], profile[j]
     end_s = axis_s[j - 1] + ((v0 - threshold) / (v0 - v1) if v0 != v1 else 0.0) * step
-    if cap:
+    if inset > 0:
         normals = unit_normals(smooth_polyline(points, 2.0))
         rho = ridge_halfwidth(points[ref], normals[ref], response, level=level)
-        end_s = max(end_s - rho, axis_s[start])
+        end_s = max(end_s - inset * rho, axis_s[start])
     if end_s <= length:
         end_point = np.array([np.interp(end_s, s, points[:, 0]), np.interp(end_s, s, points[:, 1])])
     else:

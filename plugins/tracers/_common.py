@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from pydantic import Field
 
@@ -45,15 +46,18 @@ class TracerParams(Params):
     keypoints: int | None = Field(None, ge=2, description="if set, resample the centreline to exactly this many key points (Algorithm 2 line 16)")
     smoothing_px: float = Field(2.0, ge=0, le=20, description="Gaussian smoothing along the centreline, σ in px")
     halfwidth_px: float = Field(6.0, gt=0, le=30, description="half-width (px) of the response profile sampled across the thread to find its ridge")
+    on_level: float = Field(0.4, ge=0, lt=1, description="a point counts as off the thread where the filter response is below this fraction of the thread's ridge level, and end candidates must reach it (0: the mask alone)")
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
+    end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: its half-level contour rounds the thread's end; 0: where it falls)")
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
 
 
 def check_inputs(
-    time: np.ndarray, response: np.ndarray, mask: np.ndarray, tip: Any
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, tip: Any, valid: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
-    """Validate shapes; return the arrays and the tip pixel. Bad shapes are ValueError (a bug in
-    the wiring); a tip the front never left from is a ReconstructionError."""
+    """Validate shapes; return the arrays (the mask cut to ``valid`` if given) and the tip pixel.
+    Bad shapes are ValueError (a bug in the wiring); a tip the front never left from is a
+    ReconstructionError."""
     time = np.asarray(time, dtype=np.float64)
     response = np.asarray(response)
     mask = np.asarray(mask, dtype=bool)
@@ -61,6 +65,11 @@ def check_inputs(
         raise ValueError(
             f"time, response and mask must be 2-D maps of one shape, got {time.shape}, {response.shape}, {mask.shape}"
         )
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if valid.shape != mask.shape:
+            raise ValueError(f"valid must have the maps' shape {mask.shape}, got {valid.shape}")
+        mask = mask & valid
     try:
         tip_px = pixel_of(tip, time.shape)
     except ValueError as exc:
@@ -125,7 +134,7 @@ def finish(
         contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px
     )
     if p.end_level > 0:
-        centerline = locate_end(centerline, response, level=p.end_level)
+        centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset)
     length = polyline_length(centerline)
     if length < p.min_length_px:
         raise ReconstructionError(f"the traced centreline is too short ({length:.1f} px, need {p.min_length_px:g})")
@@ -143,11 +152,30 @@ def finish(
     )
 
 
+def valid_region(rectification: Any, view: str | None, shape: tuple[int, int], margin: int = 2) -> np.ndarray | None:
+    """The rectified pixels that show the original image (not the replicated border that fills
+    the rest), ``margin`` px inside; None without a rectification. A line that touches the edge
+    of the original image is smeared across the replicated border into a long straight streak,
+    which a ridge filter answers like a thread."""
+    if rectification is None or view is None or not hasattr(rectification, "maps"):
+        return None
+    map_x, map_y = rectification.maps(view)
+    if map_x.shape != shape:
+        return None
+    w, h = rectification.size
+    valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    if margin > 0:
+        valid = cv2.erode(valid.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
+    return valid
+
+
 def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
-    """The plugin adapter: call a pure trace function, turn its failures into stage errors."""
+    """The plugin adapter: call a pure trace function, turn its failures into stage errors. With
+    a rectification in the context, the mask is cut to the valid (non-replicated) pixels."""
+    valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), np.shape(inputs["time"]))
     try:
         trace = trace_fn(
-            inputs["time"], inputs["response"], inputs["mask"], inputs["tip"], **params.model_dump()
+            inputs["time"], inputs["response"], inputs["mask"], inputs["tip"], valid=valid, **params.model_dump()
         )
     except ReconstructionError as exc:
         raise ReconstructionError(exc.reason, stage=ctx.stage, view=ctx.view or "") from None

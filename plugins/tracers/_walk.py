@@ -76,9 +76,12 @@ def _step_on_ring(
     ring: tuple[tuple[int, int], ...],
     response: np.ndarray,
     window: float,
+    heading: tuple[float, float] | None = None,
+    bend_weight: float = 0.0,
 ) -> tuple[float, int, int]:
     """eq. 22 with ties: among the non-frozen ring pixels whose arrival time is within ``window``
-    of the smallest, the one with the highest ``response``."""
+    of the smallest, the one with the highest score: ``response`` plus ``bend_weight`` times the
+    cosine between the step and ``heading`` (so a straight continuation beats a sharp turn)."""
     h, w = time.shape
     cands = []
     best = np.inf
@@ -87,18 +90,20 @@ def _step_on_ring(
         if 0 <= nx < w and 0 <= ny < h and not frozen[ny, nx]:
             t = float(time[ny, nx])
             if t < np.inf:  # NaN and inf are never candidates
-                cands.append((t, nx, ny))
+                cands.append((t, dx, dy))
                 if t < best:
                     best = t
     if not cands:
         return np.inf, -1, -1
     limit = best + window
     top, bx, by, bt = -np.inf, -1, -1, best
-    for t, nx, ny in cands:
+    for t, dx, dy in cands:
         if t <= limit:
-            r = response[ny, nx]
-            if r > top:
-                top, bx, by, bt = r, nx, ny, t
+            score = float(response[y + dy, x + dx])
+            if heading is not None and bend_weight > 0:
+                score += bend_weight * (dx * heading[0] + dy * heading[1]) / np.hypot(dx, dy)
+            if score > top:
+                top, bx, by, bt = score, x + dx, y + dy, t
     return bt, bx, by
 
 
@@ -132,6 +137,7 @@ class FrontPropagation:
     path: np.ndarray
     turning_index: int
     reason: str
+    ridge_level: float = float("nan")
 
     @property
     def turning_point(self) -> np.ndarray:
@@ -149,6 +155,9 @@ def front_propagation(
     max_off_thread: int = 8,
     response: np.ndarray | None = None,
     tie: float = 0.0,
+    on_level: float = 0.0,
+    first: tuple[int, int] | None = None,
+    straightness: float = 0.0,
     max_steps: int | None = None,
 ) -> FrontPropagation:
     """Front propagation from the tip with the growing frozen set (Section IV-C, eq. 22, Fig. 4-5).
@@ -195,10 +204,22 @@ def front_propagation(
     reason, turning = "max-steps", None
     ties = response is not None and tie > 0
     increases: list[float] = []  # the walk's recent positive step increases
-    for _ in range(max_steps):
-        if ties and increases:
+    use_level = response is not None and on_level > 0
+    ridge_values: list[float] = []
+    for k in range(max_steps):
+        if k == 0 and first is not None:
+            bx, by = int(first[0]), int(first[1])
+            best = float(time[by, bx])
+        elif ties and increases:
             window = tie * float(np.median(increases[-16:]))
-            best, bx, by = _step_on_ring(time, frozen, x, y, ring, response, window)  # type: ignore[arg-type]
+            heading = None
+            if straightness > 0 and len(xs) >= 2:
+                back = max(len(xs) - 4, 0)
+                hx, hy = x - xs[back], y - ys[back]
+                norm = float(np.hypot(hx, hy))
+                heading = (hx / norm, hy / norm) if norm > 0 else None
+            weight = straightness * (float(np.median(ridge_values[-32:])) if ridge_values else 1.0)
+            best, bx, by = _step_on_ring(time, frozen, x, y, ring, response, window, heading, weight)  # type: ignore[arg-type]
         else:
             best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
         if best > sorted_times[0] and bx >= 0 and best - float(time[y, x]) > 0:
@@ -216,7 +237,14 @@ def front_propagation(
             reason, turning = "turning", len(xs) - 1
             break
         if thread is not None:
-            if thread[y, x]:
+            on = bool(thread[y, x])
+            if on and use_level:
+                r = float(response[y, x])  # type: ignore[index]
+                if ridge_values:
+                    on = r >= on_level * float(np.median(ridge_values[-32:]))
+                if on:
+                    ridge_values.append(r)
+            if on:
                 last_on_thread, off_run = len(xs) - 1, 0
             else:
                 off_run += 1
@@ -226,7 +254,44 @@ def front_propagation(
     path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
     if turning is None:
         turning = last_on_thread if thread is not None else len(path) - 1
-    return FrontPropagation(path=path, turning_index=int(turning), reason=reason)
+    level = float(np.median(ridge_values[-32:])) if ridge_values else float("nan")
+    return FrontPropagation(path=path, turning_index=int(turning), reason=reason, ridge_level=level)
+
+
+def ring_branches(
+    time: np.ndarray, thread: np.ndarray, tip: tuple[int, int], step: int, max_branches: int = 4
+) -> list[tuple[int, int]]:
+    """The ways out of the tip: on the ring at distance ``step`` round the tip, each run of
+    consecutive ``thread`` pixels with a finite arrival time is one branch; its quickest pixel is
+    returned, the quickest branches first."""
+    h, w = time.shape
+    x, y = tip
+    ring = ring_offsets(int(step))
+    flags, values = [], []
+    for dx, dy in ring:
+        nx, ny = x + dx, y + dy
+        ok = 0 <= nx < w and 0 <= ny < h and bool(thread[ny, nx]) and np.isfinite(time[ny, nx])
+        flags.append(ok)
+        values.append(float(time[ny, nx]) if ok else np.inf)
+    if not any(flags):
+        return []
+    if all(flags):
+        k = int(np.argmin(values))
+        return [(x + ring[k][0], y + ring[k][1])]
+    start = flags.index(False)  # walk round from a gap so no run is split in two
+    runs, current = [], []
+    for i in range(start, start + len(ring)):
+        j = i % len(ring)
+        if flags[j]:
+            current.append(j)
+        elif current:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    picks = [min(run, key=lambda j: values[j]) for run in runs]
+    picks.sort(key=lambda j: values[j])
+    return [(x + ring[j][0], y + ring[j][1]) for j in picks[:max_branches]]
 
 
 def back_propagation(

@@ -13,7 +13,7 @@ from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import Trace, TracerParams, check_inputs, find_thread, finish, quick_pixels, run_plugin, walk_step
 from ._thread import end_in_roi
-from ._walk import arrival_slope, back_propagation, front_propagation
+from ._walk import arrival_slope, back_propagation, front_propagation, ring_branches
 
 try:  # the lead adds the hook markers; until then the function is plain
     from suturekit.framework.hookspecs import hookimpl
@@ -27,7 +27,8 @@ class FrontBackParams(TracerParams):
     roi_size_px: int = Field(41, ge=3, le=401, description="side (px) of the region of interest around the turning point in which the end is refined")
     step_px: int | None = Field(None, ge=1, le=20, description="walk step radius r (candidates on the ring at distance r, the (2r+1)² square frozen); 1 is the paper's 8-neighbour rule; None: the thread's half-width near the tip + 1")
     tie: float = Field(1.0, ge=0, le=10, description="front propagation: candidates whose arrival-time increase is within (1 + tie) times the smallest tie, and the strongest filter response among them wins (0: eq. 22 alone)")
-    max_off_thread_px: float = Field(8.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread's mask (needed with a ridge potential, whose front does not turn round the end)")
+    straightness: float = Field(1.0, ge=0, le=10, description="front propagation: among tied candidates, the response is credited this fraction of the thread's ridge level times the cosine of the turn (0: no preference for going straight)")
+    max_off_thread_px: float = Field(30.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread's mask (needed with a ridge potential, whose front does not turn round the end)")
 
 
 def trace_front_back(
@@ -36,6 +37,8 @@ def trace_front_back(
     mask: np.ndarray,
     tip: np.ndarray,
     params: FrontBackParams | None = None,
+    *,
+    valid: np.ndarray | None = None,
     **options: Any,
 ) -> Trace:
     """Trace the thread from the tip on the arrival map, as Algorithm 2 does.
@@ -43,7 +46,8 @@ def trace_front_back(
     1. the tip's thread: the component of ``mask`` nearest the tip (`thread_component`); none
        within ``snap_px``: the tip is on background;
     2. front propagation from the tip (eq. 22, frozen set, Fig. 4) to the turning point p_turn
-       (tolerance χ, Fig. 5), or to where the walk leaves the thread (`front_propagation`);
+       (tolerance χ, Fig. 5), or to where the walk leaves the thread (`front_propagation`); where
+       several lines leave the tip (`ring_branches`) each is walked and the longest walk is kept;
     3. end refinement: in the RoI of side ``roi_size_px`` centred on p_turn, the end p_e is the
        mask pixel with the largest arrival time among those the front crossed at the thread's
        pace (arrival-map slope at most ``max_slowdown`` times the median slope along the front
@@ -56,24 +60,34 @@ def trace_front_back(
 
     ``time`` is the arrival map from the tip (inf where not reached), ``response`` the filter
     response, ``mask`` the thread mask, ``tip`` (x, y); all in the same (rectified) pixels.
-    Options are the fields of `FrontBackParams`. Raises ReconstructionError when there is no thread
+    ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
+    that show the original image, `valid_region`). Options are the fields of `FrontBackParams`. Raises ReconstructionError when there is no thread
     to trace.
     """
     p = params if params is not None else FrontBackParams(**options)
-    time, response, mask, tip_px = check_inputs(time, response, mask, tip)
+    time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
     step = p.step_px if p.step_px is not None else walk_step(thread)
-    front = front_propagation(
-        time, tip_px, p.chi, step=step, thread=mask,
-        max_off_thread=math.ceil(p.max_off_thread_px / step), response=response, tie=p.tie,
-    )
+    # several lines may leave the tip (a distractor, a crease, the thread's own shadow): walk
+    # each and keep the walk that goes farthest along a line before it turns
+    walks = [
+        front_propagation(
+            time, tip_px, p.chi, step=step, thread=mask, max_off_thread=math.ceil(p.max_off_thread_px / step),
+            response=response, tie=p.tie, on_level=p.on_level, first=first, straightness=p.straightness,
+        )
+        for first in (ring_branches(time, mask, tip_px, step) or [None])
+    ]
+    front = max(walks, key=lambda f: f.turning_index)
     walked = front.path[1 : front.turning_index + 1]
     pace = float(np.median(arrival_slope(time, walked[:, 0], walked[:, 1]))) if len(walked) else np.inf
     turning = (int(front.path[front.turning_index, 0]), int(front.path[front.turning_index, 1]))
     # reachable from the turning point at the thread's pace: not clutter behind a slow gap
     reach = float(time[turning[1], turning[0]]) + p.roi_size_px * p.max_slowdown * pace
+    strong = mask
+    if p.on_level > 0 and np.isfinite(front.ridge_level):
+        strong = mask & (response >= p.on_level * front.ridge_level)
     candidates = quick_pixels(
-        time, mask, pace * p.max_slowdown, max_time=reach, around=turning, radius=p.roi_size_px // 2
+        time, strong, pace * p.max_slowdown, max_time=reach, around=turning, radius=p.roi_size_px // 2
     )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:

@@ -11,7 +11,6 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin
-from ._thread import farthest_pixel
 from ._walk import arrival_slope, descent_path
 
 try:  # the lead adds the hook markers; until then the function is plain
@@ -22,7 +21,47 @@ except ImportError:  # pragma: no cover
 
 
 class GeodesicParams(TracerParams):
-    pace_quantile: float = Field(0.1, gt=0, lt=1, description="the thread's pace is this quantile of the arrival-map slope over the tip's mask component")
+    max_slowdown: float = Field(3.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread near the tip (arrival-map slope, eq. 12); tight, since the largest arrival time favours slow pixels")
+    near_tip_px: int = Field(20, ge=3, le=200, description="the thread's pace, ridge level and the background's slope are measured within this distance (px) of the tip")
+
+
+def thread_end(
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, thread, p: GeodesicParams
+) -> tuple[int, int] | None:
+    """The far end: the thread pixel with the largest arrival time.
+
+    Thread pixels are mask pixels that look like the thread at the tip — crossed by the front at
+    most ``max_slowdown`` times slower than there (arrival-map slope, eq. 12), with a response of
+    at least ``on_level`` times the ridge level there — and that the front reached without
+    crossing background: in less time than one pixel of background costs (the background's
+    slope near the tip). So the thread's slow blurred rim, faint clutter and anything joined to
+    the thread only across background do not count, however late the front got there.
+    """
+    h, w = time.shape
+    ax, ay = thread.anchor
+    r = p.near_tip_px
+    x0, x1, y0, y1 = max(ax - r, 0), min(ax + r + 1, w), max(ay - r, 0), min(ay + r + 1, h)
+    near_y, near_x = np.nonzero(thread.pixels[y0:y1, x0:x1])
+    near_x, near_y = near_x + x0, near_y + y0
+    near_slope = arrival_slope(time, near_x, near_y)
+    near_slope = near_slope[np.isfinite(near_slope) & (near_slope > 0)]
+    if len(near_slope) == 0:
+        return None
+    pace = float(np.quantile(near_slope, 0.25))
+    ridge = float(np.quantile(response[near_y, near_x], 0.9))
+    bg_y, bg_x = np.nonzero(~mask[y0:y1, x0:x1] & np.isfinite(time[y0:y1, x0:x1]))
+    background = arrival_slope(time, bg_x + x0, bg_y + y0)
+    background = background[np.isfinite(background)]
+    budget = float(np.quantile(background, 0.9)) if len(background) else np.inf
+    ys, xs = np.nonzero(mask)
+    t = time[ys, xs]
+    keep = np.isfinite(t) & (t < budget) & (response[ys, xs] >= p.on_level * ridge)
+    ys, xs, t = ys[keep], xs[keep], t[keep]
+    keep = arrival_slope(time, xs, ys) <= p.max_slowdown * pace
+    if not keep.any():
+        return None
+    best = int(np.argmax(np.where(keep, t, -np.inf)))
+    return int(xs[best]), int(ys[best])
 
 
 def trace_geodesic(
@@ -31,36 +70,29 @@ def trace_geodesic(
     mask: np.ndarray,
     tip: np.ndarray,
     params: GeodesicParams | None = None,
+    *,
+    valid: np.ndarray | None = None,
     **options: Any,
 ) -> Trace:
     """Trace the thread as the minimal path from its far end back to the tip.
 
     1. the tip's thread: the component of ``mask`` nearest the tip (`thread_component`);
-    2. the end: the pixel of that component with the largest finite arrival time M (eq. 11), the
-       point the front reached last along the thread — among the pixels the front crossed at the
-       thread's pace (arrival-map slope at most ``max_slowdown`` times the ``pace_quantile``
-       quantile of the component's slopes), so that the slow blurred rim and clutter stuck to
-       the thread, reached late only because they are slow, do not count;
+    2. the end: the thread pixel with the largest finite arrival time M (eq. 11), the point the
+       front reached last along the thread (`thread_end`);
     3. the path: discrete steepest descent of M from the end to the tip (`descent_path`); the
        minimal path of eq. 11 is the gradient descent of M, and an arrival map has no minimum but
        the source, so the descent cannot get stuck;
     4. the same checks, sub-pixel centreline and end placement as the front-back tracer.
 
-    Options are the fields of `GeodesicParams`. Raises ReconstructionError when there is no thread.
+    ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
+    that show the original image, `valid_region`). Options are the fields of `GeodesicParams`. Raises ReconstructionError when there is no thread.
     """
     p = params if params is not None else GeodesicParams(**options)
-    time, response, mask, tip_px = check_inputs(time, response, mask, tip)
+    time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
-    ys, xs = np.nonzero(thread.pixels)
-    slopes = arrival_slope(time, xs, ys)
-    finite = slopes[np.isfinite(slopes)]
-    pace = float(np.quantile(finite, p.pace_quantile)) if len(finite) else np.inf
-    quick = np.zeros_like(thread.pixels)
-    keep = slopes <= pace * p.max_slowdown
-    quick[ys[keep], xs[keep]] = True
-    end = farthest_pixel(time, quick)
+    end = thread_end(time, response, mask, thread, p)
     if end is None:
-        raise ReconstructionError("the front reached no pixel of the tip's thread")
+        raise ReconstructionError("the front reached no thread pixel but across background: the path would leave the thread")
     contour = descent_path(time, end)
     return finish(contour, response, mask, p)
 

@@ -13,6 +13,7 @@ from suturekit.framework.stereo import Rectification
 from suturekit.framework.synth import generate_scene
 from suturekit.plugins.filters import frangi
 from suturekit.plugins.solvers import arrival_time
+from suturekit.plugins.tracers._common import valid_region
 
 #: The settings the tracers are measured with (the paper's filter, the ridge potential, MFMM).
 SIGMAS = (1.0, 2.0, 3.0, 4.0)
@@ -35,9 +36,11 @@ class View:
     end: np.ndarray
     centerline: np.ndarray
     shape: tuple[int, int]
+    valid: np.ndarray | None = None
 
 
-def prepare_view(scene, view: str, *, sigmas=SIGMAS, threshold=THRESHOLD, potential="ridge", scheme="mfmm") -> View:
+def prepare_view(scene, view: str, *, sigmas=SIGMAS, threshold=THRESHOLD, potential="ridge", scheme="mfmm",
+                 potential_params: dict | None = None) -> View:
     rect = Rectification.from_calibration(scene.calibration)
     image = rect.rectify_image(scene.left if view == "left" else scene.right, view)
     truth = scene.truth[view]
@@ -50,9 +53,10 @@ def prepare_view(scene, view: str, *, sigmas=SIGMAS, threshold=THRESHOLD, potent
     gray = to_gray(image)
     response = frangi(gray, sigmas, polarity=auto_polarity(gray, tip))
     mask = response > threshold
-    speed = 1.0 / potential_image(response, form=potential)
+    speed = 1.0 / potential_image(response, form=potential, **(potential_params or {}))
     time = arrival_time(speed, tip[None, :], scheme=scheme, stop_mask=mask)
-    return View(view, time, response, mask, tip, centerline[-1].copy(), centerline, gray.shape)
+    valid = valid_region(rect, view, gray.shape)
+    return View(view, time, response, mask, tip, centerline[-1].copy(), centerline, gray.shape, valid)
 
 
 def scene_views(seed: int, scenario: str, size=(1280, 720), **options) -> list[View]:

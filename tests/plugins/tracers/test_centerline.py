@@ -75,7 +75,7 @@ def test_locate_end_finds_where_the_response_falls(end_x):
     response = (np.exp(-0.5 * ((yy - 15) / 1.5) ** 2) / (1 + np.exp((xx - end_x) / 0.8))).astype(np.float32)
     for stop in (end_x - 5, end_x + 4):  # traced too short, then too long
         centerline = resample_polyline(np.array([[5.0, 15.0], [stop, 15.0]]), 1.0)
-        out = locate_end(centerline, response, level=0.5, cap=False)
+        out = locate_end(centerline, response, level=0.5, inset=0)
         assert abs(out[-1, 0] - end_x) < 0.15, (stop, out[-1])
         assert np.allclose(out[:, 1], 15.0)
         assert abs(polyline_length(out) - (end_x - 5)) < 0.15
@@ -92,7 +92,7 @@ def test_locate_end_takes_the_round_cap_off(sigma):
         centerline = resample_polyline(np.array([[5.0, 15.0], [stop, 15.0]]), 1.0)
         out = locate_end(centerline, response)
         assert np.hypot(*(out[-1] - end)) < 0.3, (stop, out[-1])
-        without = locate_end(centerline, response, cap=False)
+        without = locate_end(centerline, response, inset=0)
         assert abs(without[-1, 0] - end[0] - sigma * np.sqrt(2 * np.log(2))) < 0.3
 
 

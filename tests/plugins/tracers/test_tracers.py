@@ -21,7 +21,14 @@ from suturekit.plugins.tracers import (
 from suturekit.plugins.tracers import front_back as front_back_module
 from suturekit.plugins.tracers import geodesic as geodesic_module
 
-TRACE_FUNCTIONS = {"front-back": trace_front_back, "geodesic": trace_geodesic}
+# The hand-made responses fall with the distance to the centreline, round its end as across it,
+# so the end lies one half-width inside the response's half-level contour (end_inset = 1); the
+# default inset is calibrated on rendered scenes, whose entry hole darkens past the end.
+CAPSULE = {"end_inset": 1.0}
+TRACE_FUNCTIONS = {
+    "front-back": lambda *a, **k: trace_front_back(*a, **{**CAPSULE, **k}),
+    "geodesic": lambda *a, **k: trace_geodesic(*a, **{**CAPSULE, **k}),
+}
 PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
 
 
@@ -58,14 +65,14 @@ def test_u_thread_ends_at_the_far_end_along_the_thread(name, u_scene):
 
 def test_front_back_turning_point_is_near_the_end(u_scene):
     curve, time, response, mask = u_scene
-    trace = trace_front_back(time, response, mask, curve[0])
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, curve[0])
     assert np.hypot(*(trace.turning_point - curve[-1])) < FrontBackParams().roi_size_px / 2
     assert len(trace.contour) > 0.9 * polyline_length(curve)
 
 
 def test_geodesic_turning_point_is_its_end(u_scene):
     curve, time, response, mask = u_scene
-    trace = trace_geodesic(time, response, mask, curve[0])
+    trace = TRACE_FUNCTIONS["geodesic"](time, response, mask, curve[0])
     assert np.array_equal(trace.turning_point, trace.end)
 
 
@@ -114,7 +121,7 @@ def test_path_that_leaves_the_thread(name):
     response = np.maximum(ridge_response((52, 80), a), ridge_response((52, 80), b))
     time = grid_arrival(ridge_cost(response), (10, 40))
     mask_a = ridge_response((52, 80), a) > 0.2
-    with pytest.raises(ReconstructionError, match="leaves the thread"):
+    with pytest.raises(ReconstructionError, match="leave the thread|leaves the thread"):
         TRACE_FUNCTIONS[name](time, response, mask_a, a[0])
 
 
@@ -130,7 +137,7 @@ def test_map_not_from_this_tip(name, u_scene):
 @pytest.mark.parametrize("name", PLUGINS)
 def test_plugin_contract(name, u_scene):
     curve, time, response, mask = u_scene
-    plugin = PLUGINS[name]()
+    plugin = PLUGINS[name](PLUGINS[name].Params(**CAPSULE))
     assert isinstance(plugin, Tracer) and plugin.name == name
     logged = {}
     ctx = StageContext(stage="trace", view="left", rng=np.random.default_rng(0), _logger=logged.__setitem__)
@@ -173,9 +180,9 @@ def test_registration_and_params():
 
 def test_keypoints_resample_to_the_requested_count(u_scene):
     curve, time, response, mask = u_scene
-    trace = trace_front_back(time, response, mask, curve[0], keypoints=25)
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, curve[0], keypoints=25)
     assert len(trace.centerline) == 25
-    full = trace_front_back(time, response, mask, curve[0])
+    full = TRACE_FUNCTIONS["front-back"](time, response, mask, curve[0])
     assert np.allclose(trace.centerline[[0, -1]], full.centerline[[0, -1]])
     steps = np.hypot(*np.diff(trace.centerline, axis=0).T)
     spacing = polyline_length(full.centerline) / 24
