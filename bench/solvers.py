@@ -9,7 +9,7 @@ Prints four tables, all from one process:
    source, on unit and linear-gradient speed; Mpx/s.
 2. memory per pixel: the peak resident-set growth during one call (Linux VmHWM after resetting it
    through /proc/self/clear_refs; it sees C++ allocations, unlike tracemalloc), output included;
-   and for ours the bytes computed from what the C++ core allocates (output 8, state 4, heap 16
+   and for ours the bytes computed from what the C++ core allocates (output 8, state 4, heap 12
    per band pixel at its peak).
 3. accuracy: mean / max absolute error against the exact times (Euclidean for 1 + 1e-9 noise,
    the closed form for 1 + k x), every scheme and combine mode, with and without source seeding.
@@ -168,7 +168,7 @@ def timing_and_memory(shape: tuple[int, int], repeat: int) -> None:
                     None,
                     np.inf,
                 )
-                computed = f"{8 + 4 + 16 * heap_peak / pixels:.2f}"
+                computed = f"{8 + 4 + 12 * heap_peak / pixels:.2f}"
             memory_rows.append([case, name, measured, computed])
     table(
         f"time, {width}x{height}, one point source (best of {repeat}; CPU: this process's)",

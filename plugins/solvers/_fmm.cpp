@@ -33,7 +33,7 @@
 // straight segment from the source (exact for a constant speed), r = source_radius.
 //
 // Memory: the output times (8 bytes per pixel: frozen times, inf elsewhere), one int32 per pixel
-// (heap position, or far / frozen) and the heap of the narrow band (16 bytes per band pixel).
+// (heap position, or far / frozen) and the heap of the narrow band (12 bytes per band pixel).
 // The speed is read in place.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -53,6 +53,7 @@ namespace py = pybind11;
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kSqrt2 = 1.4142135623730951;
 constexpr int32_t kFar = -1;     // not reached yet
 constexpr int32_t kFrozen = -2;  // accepted: its time is final
 // any value >= 0 is the pixel's position in the heap (a trial pixel)
@@ -61,99 +62,102 @@ enum Scheme : int { kSchemeFmm = 0, kSchemeMfmm = 1 };
 enum Combine : int { kCombineMin = 0, kCombineQuadratic = 1, kCombineAligned = 2 };
 
 // Min-heap (4-ary) of (tentative time, pixel) with decrease- and increase-key through the state
-// array, which holds each trial pixel's position in the heap.
+// array, which holds each trial pixel's position in the heap. Times and pixels are kept in two
+// arrays so that comparing four children reads 32 contiguous bytes.
 class BandHeap {
  public:
-  explicit BandHeap(int32_t* position) : position_(position) { nodes_.reserve(4096); }
+  explicit BandHeap(int32_t* position) : position_(position) {
+    times_.reserve(4096);
+    pixels_.reserve(4096);
+  }
 
-  bool empty() const { return nodes_.empty(); }
+  bool empty() const { return times_.empty(); }
   size_t peak() const { return peak_; }
-  double top_time() const { return nodes_[0].time; }
-  int64_t top_pixel() const { return nodes_[0].pixel; }
+  double top_time() const { return times_[0]; }
+  int64_t top_pixel() const { return pixels_[0]; }
 
   // The tentative time of a pixel not frozen (inf when it is not in the band).
   double tentative(int64_t pixel) const {
     const int32_t at = position_[pixel];
-    return at >= 0 ? nodes_[static_cast<size_t>(at)].time : kInf;
+    return at >= 0 ? times_[static_cast<size_t>(at)] : kInf;
   }
 
   // Insert a far pixel, or change the time of a pixel already in the band.
   void set(int64_t pixel, double time) {
     const int32_t at = position_[pixel];
     if (at < 0) {
-      nodes_.push_back({time, pixel});
-      peak_ = std::max(peak_, nodes_.size());
-      sift_up(nodes_.size() - 1);
+      times_.push_back(time);
+      pixels_.push_back(static_cast<int32_t>(pixel));
+      peak_ = std::max(peak_, times_.size());
+      sift_up(times_.size() - 1, time, static_cast<int32_t>(pixel));
     } else {
       const size_t i = static_cast<size_t>(at);
-      const bool lower = time < nodes_[i].time;
-      nodes_[i].time = time;
+      const bool lower = time < times_[i];
       if (lower)
-        sift_up(i);
+        sift_up(i, time, static_cast<int32_t>(pixel));
       else
-        sift_down(i);
+        sift_down(i, time, static_cast<int32_t>(pixel));
     }
   }
 
   // Remove the minimum; the caller marks it frozen.
   void pop() {
-    const Node last = nodes_.back();
-    nodes_.pop_back();
-    if (!nodes_.empty()) {
-      nodes_[0] = last;
-      sift_down(0);
-    }
+    const double time = times_.back();
+    const int32_t pixel = pixels_.back();
+    times_.pop_back();
+    pixels_.pop_back();
+    if (!times_.empty()) sift_down(0, time, pixel);
   }
 
  private:
-  struct Node {
-    double time;
-    int64_t pixel;
-  };
-
-  void place(size_t i, const Node& node) {
-    nodes_[i] = node;
-    position_[node.pixel] = static_cast<int32_t>(i);
-  }
-
-  // 4-ary: the children of node i are 4 i + 1 ... 4 i + 4 (half the depth of a binary heap;
-  // four children are 64 bytes, about one cache line).
+  // 4-ary: the children of node i are 4 i + 1 ... 4 i + 4 (half the depth of a binary heap).
   static constexpr size_t kArity = 4;
 
-  void sift_up(size_t i) {
-    const Node moving = nodes_[i];
-    while (i > 0) {
-      const size_t parent = (i - 1) / kArity;
-      if (nodes_[parent].time <= moving.time) break;
-      place(i, nodes_[parent]);
-      i = parent;
-    }
-    place(i, moving);
+  void place(size_t i, double time, int32_t pixel) {
+    times_[i] = time;
+    pixels_[i] = pixel;
+    position_[pixel] = static_cast<int32_t>(i);
   }
 
-  void sift_down(size_t i) {
-    const size_t n = nodes_.size();
-    const Node moving = nodes_[i];
+  // Put (time, pixel) at node i or above it.
+  void sift_up(size_t i, double time, int32_t pixel) {
+    while (i > 0) {
+      const size_t parent = (i - 1) / kArity;
+      if (times_[parent] <= time) break;
+      place(i, times_[parent], pixels_[parent]);
+      i = parent;
+    }
+    place(i, time, pixel);
+  }
+
+  // Put (time, pixel) at node i or below it.
+  void sift_down(size_t i, double time, int32_t pixel) {
+    const size_t n = times_.size();
+    const double* t = times_.data();
     for (;;) {
       const size_t first = kArity * i + 1;
       if (first >= n) break;
       size_t child = first;
-      if (first + kArity <= n) {  // all four children: a two-level tournament
-        const size_t a = nodes_[first + 1].time < nodes_[first].time ? first + 1 : first;
-        const size_t b = nodes_[first + 3].time < nodes_[first + 2].time ? first + 3 : first + 2;
-        child = nodes_[b].time < nodes_[a].time ? b : a;
+      if (first + kArity <= n) {
+        // all four children: a two-level tournament in arithmetic rather than branches, which
+        // the comparisons of nearly equal times would keep mispredicting
+        const size_t a = first + (t[first + 1] < t[first]);
+        const size_t b = first + 2 + (t[first + 3] < t[first + 2]);
+        const size_t pick_b = 0 - static_cast<size_t>(t[b] < t[a]);
+        child = a ^ ((a ^ b) & pick_b);
       } else {
         for (size_t c = first + 1; c < n; ++c)
-          if (nodes_[c].time < nodes_[child].time) child = c;
+          if (t[c] < t[child]) child = c;
       }
-      if (nodes_[child].time >= moving.time) break;
-      place(i, nodes_[child]);
+      if (t[child] >= time) break;
+      place(i, t[child], pixels_[child]);
       i = child;
     }
-    place(i, moving);
+    place(i, time, pixel);
   }
 
-  std::vector<Node> nodes_;
+  std::vector<double> times_;
+  std::vector<int32_t> pixels_;
   int32_t* position_;
   size_t peak_ = 0;
 };
@@ -163,12 +167,27 @@ class BandHeap {
 struct Term {
   double v;
   double g;
+  double step;  // 1 / sqrt(g): the time one term alone adds per unit of slowness
 };
 
 // Solve sum_k g_k max(T - v_k, 0)^2 = rhs for T (the unique root above min v_k), dropping the
 // terms that are not upwind. Works relative to the smallest v to keep the coefficients small.
 template <int N>
-__attribute__((always_inline)) inline double solve_upwind(Term* terms, double rhs) {
+__attribute__((always_inline)) inline double solve_upwind(Term* terms, double slowness) {
+  const double rhs = slowness * slowness;
+  if constexpr (N == 2) {
+    // Without branches (they are data-dependent and mispredicted): both roots, then the one the
+    // dropping rule picks. A term with v = inf only makes NaN or inf in the unused root.
+    const bool swap = terms[1].v < terms[0].v;
+    const Term lo = swap ? terms[1] : terms[0];
+    const Term hi = swap ? terms[0] : terms[1];
+    const double one = slowness * lo.step;
+    const double w = hi.v - lo.v;
+    const double a = lo.g + hi.g, b = hi.g * w, c = hi.g * w * w;
+    const double disc = b * b - a * (c - rhs);
+    const double two = (b + std::sqrt(disc > 0.0 ? disc : 0.0)) / a;
+    return lo.v + (w < one ? two : one);
+  }
   for (int i = 1; i < N; ++i) {  // insertion sort by v (N <= 4)
     const Term t = terms[i];
     int j = i - 1;
@@ -181,7 +200,7 @@ __attribute__((always_inline)) inline double solve_upwind(Term* terms, double rh
   const double v0 = terms[0].v;
   if (!(v0 < kInf)) return kInf;
   double a = terms[0].g, b = 0.0, c = 0.0;
-  double tau = std::sqrt(rhs / a);  // one term: T = v0 + sqrt(rhs / g0)
+  double tau = slowness * terms[0].step;  // one term: T = v0 + sqrt(rhs / g0)
   for (int k = 1; k < N; ++k) {
     const double w = terms[k].v - v0;
     if (!(w < tau)) break;  // this term (and every later one) is not upwind
@@ -207,7 +226,8 @@ struct Grid {
   bool interior(int64_t x, int64_t y) const {
     return x >= 2 && y >= 2 && x < width - 2 && y < height - 2;
   }
-  bool frozen(int64_t pixel) const { return state[pixel] == kFrozen; }
+  // only frozen pixels have a finite time, so this reads the array the stencils read anyway
+  bool frozen(int64_t pixel) const { return time[pixel] < kInf; }
   // the frozen time at (x, y), inf outside the image or when not frozen
   template <bool Checked>
   double frozen_time(int64_t x, int64_t y, int64_t pixel) const {
@@ -224,28 +244,33 @@ struct Grid {
 template <bool Checked>
 __attribute__((always_inline)) inline Term side_term(const Grid& grid, int64_t x, int64_t y,
                                                      int64_t q, int dx, int dy, int64_t offset,
-                                                     double t1, double inv_spacing2, int order) {
-  if (order == 2) {
-    const double t2 = grid.frozen_time<Checked>(x + 2 * dx, y + 2 * dy, q + 2 * offset);
-    if (t2 <= t1) return {(4.0 * t1 - t2) / 3.0, 2.25 * inv_spacing2};
-  }
-  return {t1, inv_spacing2};
+                                                     double t1, double spacing, double inv_spacing2,
+                                                     int order) {
+  if (order != 2) return {t1, inv_spacing2, spacing};
+  const double t2 = grid.frozen_time<Checked>(x + 2 * dx, y + 2 * dy, q + 2 * offset);
+  const bool second = (t2 <= t1) & (t1 < kInf);  // selects, not branches
+  return {second ? (4.0 * t1 - t2) * (1.0 / 3.0) : t1, second ? 2.25 * inv_spacing2 : inv_spacing2,
+          second ? spacing / 1.5 : spacing};
 }
 
 template <bool Checked>
 __attribute__((always_inline)) inline Term direction_term(const Grid& grid, int64_t x, int64_t y,
                                                           int64_t q, int dx, int dy, int64_t offset,
-                                                          double inv_spacing2, int order) {
+                                                          double spacing, int order) {
+  const double inv_spacing2 = spacing == 1.0 ? 1.0 : 0.5;  // spacing is 1 or sqrt 2
   const double forward = grid.frozen_time<Checked>(x + dx, y + dy, q + offset);
   const double backward = grid.frozen_time<Checked>(x - dx, y - dy, q - offset);
-  if (forward < backward)
-    return side_term<Checked>(grid, x, y, q, dx, dy, offset, forward, inv_spacing2, order);
-  if (backward < forward)
-    return side_term<Checked>(grid, x, y, q, -dx, -dy, -offset, backward, inv_spacing2, order);
-  if (!(forward < kInf)) return {kInf, 0.0};
-  const Term a = side_term<Checked>(grid, x, y, q, dx, dy, offset, forward, inv_spacing2, order);
-  const Term b = side_term<Checked>(grid, x, y, q, -dx, -dy, -offset, backward, inv_spacing2, order);
-  return (a.v < b.v || (a.v == b.v && a.g >= b.g)) ? a : b;
+  if ((forward == backward) & (forward < kInf)) [[unlikely]] {  // one rarely taken branch
+    const Term a =
+        side_term<Checked>(grid, x, y, q, dx, dy, offset, forward, spacing, inv_spacing2, order);
+    const Term b =
+        side_term<Checked>(grid, x, y, q, -dx, -dy, -offset, backward, spacing, inv_spacing2, order);
+    return (a.v < b.v || (a.v == b.v && a.g >= b.g)) ? a : b;
+  }
+  // the earlier side (both inf: a term with v = inf, which the solver ignores)
+  const int side = forward < backward ? 1 : -1;
+  return side_term<Checked>(grid, x, y, q, side * dx, side * dy, side * offset,
+                            std::min(forward, backward), spacing, inv_spacing2, order);
 }
 
 // tan(27.4 deg)^2: beyond this angle between the front's normal and the nearest axis the rotated
@@ -261,27 +286,26 @@ struct Marcher {
   template <bool Checked>
   double candidate(int64_t x, int64_t y, int64_t q) const {
     const double slowness = 1.0 / grid.speed[q];
-    const double rhs = slowness * slowness;
     const int64_t ox = 1, oy = grid.width;
     const Term cross[2] = {direction_term<Checked>(grid, x, y, q, 1, 0, ox, 1.0, order),
                            direction_term<Checked>(grid, x, y, q, 0, 1, oy, 1.0, order)};
     Term work[4] = {cross[0], cross[1]};
-    const double t_cross = solve_upwind<2>(work, rhs);
+    const double t_cross = solve_upwind<2>(work, slowness);
     if (scheme == kSchemeFmm) return t_cross;
     // "aligned" needs the rotated stencil only where the front runs closer to a diagonal
     if (combine == kCombineAligned && t_cross < kInf && !closer_to_diagonal(cross, t_cross))
       return t_cross;
-    const Term rotated[2] = {direction_term<Checked>(grid, x, y, q, 1, 1, ox + oy, 0.5, order),
-                             direction_term<Checked>(grid, x, y, q, 1, -1, ox - oy, 0.5, order)};
+    const Term rotated[2] = {direction_term<Checked>(grid, x, y, q, 1, 1, ox + oy, kSqrt2, order),
+                             direction_term<Checked>(grid, x, y, q, 1, -1, ox - oy, kSqrt2, order)};
     if (combine == kCombineQuadratic) {
       // Both stencils' equations summed: axis terms + diagonal terms (weight 1/delta^2 = 1/2)
       // = 2 / F^2; as in Kroon's msfm2d, never worse than the cross stencil alone.
       Term both[4] = {cross[0], cross[1], rotated[0], rotated[1]};
-      return std::min(t_cross, solve_upwind<4>(both, 2.0 * rhs));
+      return std::min(t_cross, solve_upwind<4>(both, kSqrt2 * slowness));
     }
     work[0] = rotated[0];
     work[1] = rotated[1];
-    const double t_rotated = solve_upwind<2>(work, rhs);
+    const double t_rotated = solve_upwind<2>(work, slowness);
     if (combine == kCombineMin || !(t_rotated < kInf)) return std::min(t_cross, t_rotated);
     return t_rotated;  // aligned, and the front runs closer to a diagonal
   }
@@ -405,7 +429,10 @@ MarchStats march_core(Grid grid, const std::vector<int64_t>& sources, int scheme
       for (int64_t x = std::max<int64_t>(0, sx - r); x <= std::min(grid.width - 1, sx + r); ++x)
         fn(sx, sy, x, y, y * grid.width + x);
   };
-  for (int64_t s : sources) freeze(s, 0.0) , seeds.push_back(s);
+  for (int64_t s : sources) {
+    freeze(s, 0.0);
+    seeds.push_back(s);
+  }
   for (int64_t s : sources)
     for_each_block_pixel(s, [&](int64_t sx, int64_t sy, int64_t x, int64_t y, int64_t q) {
       if (grid.frozen(q) && grid.time[q] == 0.0) return;  // a source
