@@ -14,8 +14,9 @@ Prints four tables, all from one process:
 3. accuracy: mean / max absolute error against the exact times (Euclidean for 1 + 1e-9 noise,
    the closed form for 1 + k x), every scheme and combine mode, with and without source seeding.
 4. early stopping: a full map vs stopping on the mask component holding the tip (what the
-   plugins do), on a thin curved fast line and, unless --no-scene, on a synthetic suture image
-   filtered with Frangi (the paper's pipeline).
+   plugins do), on a thin curved fast line, on the bundled sample (data/sample/left.png) and,
+   unless --no-scene, on a synthetic suture image, both filtered with Frangi (the paper's
+   pipeline).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import gc
+import json
 import time
 from collections.abc import Callable
 from functools import partial
@@ -264,12 +266,34 @@ def stopped_on_component(speed, mask, tip, scheme) -> np.ndarray:
     return arrival_time(speed, tip, scheme=scheme, stop_mask=source_component(mask, tip))
 
 
+def _bundled_sample() -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """data/sample/left.png (1280x720) filtered with Frangi, the tip from its truth.json."""
+    folder = Path(__file__).resolve().parents[1] / "data" / "sample"
+    if not (folder / "left.png").exists():
+        return None
+    try:
+        import cv2
+        from suturekit.framework.imageops import auto_polarity, to_gray
+        from suturekit.framework.potential import potential_image
+        from suturekit.plugins.filters import frangi
+    except ImportError:
+        return None
+    gray = to_gray(cv2.imread(str(folder / "left.png"), cv2.IMREAD_COLOR))
+    tip = np.asarray(json.loads((folder / "truth.json").read_text())["left"]["tip_px"], np.float64)
+    response = frangi(gray, (1.0, 2.0, 3.0, 4.0), polarity=auto_polarity(gray, tip))
+    speed = 1.0 / potential_image(response, form="ridge")
+    return speed, response > 0.05, tip
+
+
 def early_stopping(shape: tuple[int, int], repeat: int, scene: bool) -> None:
-    cases = {"thin fast line": _thin_line(shape)}
+    cases = {f"thin fast line {shape[1]}x{shape[0]}": _thin_line(shape)}
+    sample = _bundled_sample()
+    if sample is not None:
+        cases["data/sample/left.png 1280x720 + Frangi"] = sample
     if scene:
         prepared = _suture_scene(shape)
         if prepared is not None:
-            cases["synthetic suture + Frangi"] = prepared
+            cases[f"synthetic suture {shape[1]}x{shape[0]} + Frangi"] = prepared
     rows = []
     for case, (speed, mask, tip) in cases.items():
         for scheme in ("fmm", "mfmm"):
