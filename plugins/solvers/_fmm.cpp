@@ -430,6 +430,7 @@ MarchStats march_core(Grid grid, const std::vector<int64_t>& sources, int scheme
         fn(sx, sy, x, y, y * grid.width + x);
   };
   for (int64_t s : sources) {
+    if (grid.frozen(s)) continue;  // a repeated source
     freeze(s, 0.0);
     seeds.push_back(s);
   }
@@ -495,8 +496,7 @@ py::tuple march(SpeedArray speed, SourceArray sources, int scheme, int order, in
                                   ") is outside the " + std::to_string(width) + "x" +
                                   std::to_string(height) + " image");
     const int64_t pixel = y * width + x;
-    if (std::find(source_pixels.begin(), source_pixels.end(), pixel) == source_pixels.end())
-      source_pixels.push_back(pixel);
+    source_pixels.push_back(pixel);
   }
   const uint8_t* mask = nullptr;
   if (stop_mask) {

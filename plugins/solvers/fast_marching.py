@@ -77,6 +77,8 @@ DEFAULT_COMBINE = "aligned"
 #: the seeded block's half-width around each source, per scheme, when ``source_radius`` is None
 DEFAULT_SOURCE_RADIUS = {"fmm": 0, "mfmm": 2}
 MAX_SOURCE_RADIUS = 64
+#: speeds outside this range would overflow the squared times and slownesses of eq. 20
+SPEED_RANGE = (1e-100, 1e100)
 
 _SCHEME_CODES = {"fmm": 0, "mfmm": 1}
 _COMBINE_CODES = {"min": 0, "quadratic": 1, "aligned": 2}
@@ -125,7 +127,8 @@ def arrival_time(
     Raises
     ------
     ValueError
-        On a speed that is not a real 2-D array, is empty, or holds NaN, inf or values <= 0; on
+        On a speed that is not a real 2-D array, is empty, or holds NaN, inf or values <= 0 (or
+        outside `SPEED_RANGE`, far beyond any potential of eq. 10); on
         sources that are empty, not (N, 2), not finite or outside the image; on a stop_mask of
         another shape; on an unknown scheme, order or combine, or a negative max_time.
     """
@@ -156,6 +159,11 @@ def _as_speed(speed: np.ndarray) -> np.ndarray:
     low, high = array.min(), array.max()
     if not (low > 0 and high < math.inf):
         _raise_bad_speed(array)
+    if not (SPEED_RANGE[0] <= low and high <= SPEED_RANGE[1]):
+        raise ValueError(
+            f"speed must lie within [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}] (squared times must "
+            f"not overflow), got values in [{low:g}, {high:g}]; rescale it (times scale inversely)"
+        )
     return array
 
 

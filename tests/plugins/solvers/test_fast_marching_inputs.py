@@ -25,6 +25,31 @@ def test_bad_speed_values(value, reason):
         arrival_time(speed, (3, 3))
 
 
+@pytest.mark.parametrize("value", [1e-120, 1e120])
+def test_speed_beyond_the_representable_range(value):
+    speed = _speed()
+    speed[2, 2] = value
+    with pytest.raises(ValueError, match="speed must lie within"):
+        arrival_time(speed, (3, 3))
+
+
+def test_extreme_but_valid_speeds_give_finite_scaled_times():
+    speed = _speed()
+    source = (3, 3)
+    reference = arrival_time(speed, source)
+    for scale in (1e-90, 1e90):
+        np.testing.assert_allclose(
+            arrival_time(speed * scale, source) * scale, reference, rtol=1e-12
+        )
+
+
+def test_many_sources():
+    speed = _speed((60, 70))
+    every_other = np.argwhere(np.ones((60, 70), bool))[::2, ::-1]  # 2100 sources as (x, y)
+    time = arrival_time(speed, np.concatenate([every_other, every_other]))
+    assert (time[every_other[:, 1], every_other[:, 0]] == 0).all() and np.isfinite(time).all()
+
+
 @pytest.mark.parametrize(
     ("speed", "match"),
     [
