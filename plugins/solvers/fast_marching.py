@@ -51,7 +51,16 @@ Measured against the exact times on 512x512 (source at (170, 263), speed 1 + 1e-
     mfmm order 2, aligned, source_radius=0  0.048 / 0.107      0.032 / 0.068
     ======================================  =================  =================
 
-(`bench/solvers.py` prints the same table at 1080x1920 together with the timings.)
+(All mfmm rows but the last use the default ``source_radius=2``; `bench/solvers.py` prints the
+same table at 1920x1080 together with the timings.)
+
+Marching
+--------
+Whenever a pixel freezes, each trial neighbour's time is solved again from all its frozen
+neighbours and replaced by that latest solution (Algorithm 1, lines 6-8), but never set below the
+time just frozen: pixels freeze in order of time, so stopping early (``stop_mask``, ``max_time``)
+leaves exactly the later pixels at inf. On an exact tie between the two sides of a direction the
+one with the smaller eq. 19 value is used, so a transposed image gives the transposed map.
 
 Sources
 -------
