@@ -87,3 +87,51 @@ def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
 
 def _darker_or_brighter(background: float, low: float, high: float) -> str:
     return "dark" if background - low >= high - background else "bright"
+
+
+def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """A grey image in which the thread stands out as much as its colour allows, and its polarity.
+
+    Luma (`to_gray`) can all but erase a coloured thread: a violet thread on a dark blue drape, a
+    blue one on red meat. Here the colour of the thread at the tip (the disc pixels farthest in
+    colour from the ring's median, as in `auto_polarity`) and of its background (that median)
+    give a direction d in BGR; the image is projected onto w = d / Σ|d| and shifted by -Σ min(w, 0),
+    so it stays in [0, 1] and the thread is the bright side ("bright"). Its contrast is
+    |d|² / Σ|d| ≥ the contrast in any single channel's share of luma. Grey images, a tip off the
+    image or a thread of the background's own colour fall back on `to_gray` and `auto_polarity`.
+    """
+    image = np.asarray(image)
+    if tip is None or image.ndim != 3 or image.shape[2] < 3:
+        gray = to_gray(image)
+        return gray, auto_polarity(gray, tip)
+    scale = 1.0 / 65535.0 if image.dtype == np.uint16 else 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
+    colour = image[:, :, :3].astype(np.float32) * np.float32(scale)
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    height, width = colour.shape[:2]
+    outer = TIP_RING_RADII[1]
+    x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
+    y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
+    if x0 >= x1 or y0 >= y1:
+        gray = to_gray(image)
+        return gray, auto_polarity(gray, None)
+    patch = cv2.GaussianBlur(colour[y0:y1, x0:x1], (0, 0), 1.0)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    dist2 = (xx - x) ** 2 + (yy - y) ** 2
+    disc = patch[dist2 <= TIP_DISC_RADIUS**2]
+    ring = patch[(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+    if not (disc.size and ring.size):
+        gray = to_gray(image)
+        return gray, auto_polarity(gray, tip)
+    background = np.median(ring, axis=0)
+    far = np.linalg.norm(disc - background, axis=1)
+    thread = disc[far >= np.percentile(far, 75.0)].mean(axis=0)
+    direction = (thread - background).astype(np.float64)
+    if np.abs(direction).sum() < 1e-4:  # no colour difference to use
+        gray = to_gray(image)
+        return gray, auto_polarity(gray, tip)
+    weights = direction / np.abs(direction).sum()
+    offset = -np.minimum(weights, 0.0).sum()
+    gray = cv2.transform(colour, weights.reshape(1, 3).astype(np.float32)).reshape(height, width)
+    gray += np.float32(offset)
+    np.clip(gray, 0.0, 1.0, out=gray)
+    return np.ascontiguousarray(gray, dtype=np.float32), "bright"

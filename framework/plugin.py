@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .types import FIELD, IMAGE, MASK, POINT2, POINTS2, SCORED_POINTS2, DataType
 
@@ -168,10 +168,20 @@ class FilterParams(Params):
 
     sigmas: tuple[float, ...] = Field((1.0, 2.0, 3.0, 4.0), min_length=1, description="scales σᵢ in pixels (eq. 3-5)")
     polarity: Literal["dark", "bright", "auto"] = Field("dark", description="dark thread on bright background, the opposite, or decided near the tip")
+    grey: Literal["luma", "contrast"] = Field(
+        "luma",
+        description="grey conversion: luma (the paper's), or the colour direction that separates the thread at the tip from its background (needs polarity='auto')",
+    )
     threshold: float = Field(0.05, ge=0, le=1, description="response above this is thread in the binary mask")
     potential: Literal["boundary", "ridge"] = Field("ridge", description="eq. 10 as printed (boundary, from |∇T|) or from T itself (ridge)")
     s: float = Field(10.0, gt=0, description="potential gain s (eq. 10)")
     xi: float = Field(0.1, gt=0, description="potential offset ξ (eq. 10)")
+    @model_validator(mode="after")
+    def _contrast_needs_auto(self) -> FilterParams:
+        if self.grey == "contrast" and self.polarity != "auto":
+            raise ValueError("grey='contrast' makes the thread the bright side: set polarity = 'auto'")
+        return self
+
     w: float = Field(0.1, ge=0, description="constant cost w added to the potential (eq. 9); see suturekit.framework.potential for the defaults")
 
 
@@ -200,14 +210,17 @@ class Filter(Plugin):
         """Return (response in [0, 1], best scale) for a float32 grey image in [0, 1]."""
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
-        from .imageops import auto_polarity, to_gray
+        from .imageops import auto_polarity, contrast_gray, to_gray
         from .potential import potential_image
 
         p = self.params
-        gray = to_gray(inputs["image"])
         polarity = p.polarity  # type: ignore[attr-defined]
-        if polarity == "auto":
-            polarity = auto_polarity(gray, inputs.get("tip"))
+        if p.grey == "contrast":  # type: ignore[attr-defined]
+            gray, polarity = contrast_gray(inputs["image"], inputs.get("tip"))
+        else:
+            gray = to_gray(inputs["image"])
+            if polarity == "auto":
+                polarity = auto_polarity(gray, inputs.get("tip"))
         response, scale = self.enhance(gray, polarity)
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w)  # type: ignore[attr-defined]
