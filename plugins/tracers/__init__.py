@@ -6,7 +6,13 @@
 
 The pure functions work on numpy arrays without the framework.
 """
-from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline, smooth_polyline
+from ._centerline import (
+    locate_end,
+    polyline_length,
+    refine_centerline,
+    resample_polyline,
+    smooth_polyline,
+)
 from ._common import Trace, TracerParams
 from ._thread import ThreadComponent, thread_component
 from ._walk import FrontPropagation, back_propagation, descent_path, front_propagation

@@ -275,7 +275,7 @@ def locate_end(
         if len(earlier) == 0:
             return points.copy()
         start = int(earlier[-1])
-    hold = max(int(round(hold_px / step)), 1)
+    hold = max(round(hold_px / step), 1)
     # a sample below the level, with the next `hold` samples (those there are) below too
     below = ~above[start:]
     run = np.convolve(below[::-1].astype(int), np.ones(hold, int), mode="full")[: len(below)][::-1]

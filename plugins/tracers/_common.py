@@ -8,7 +8,6 @@ from typing import Any
 import cv2
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
@@ -39,7 +38,7 @@ class TracerParams(Params):
     """Parameters both tracers share."""
 
     snap_px: int = Field(6, ge=0, le=50, description="the tip may lie this far (px) from the mask; farther, it is on background")
-    bridge_px: int = Field(2, ge=0, le=10, description="gaps in the mask up to about twice this (px) do not split the thread")
+    bridge_px: int = Field(2, ge=0, le=10, description="the tip's mask component bridges gaps up to about twice this (px), and the traced path may pass this far from the mask")
     min_length_px: float = Field(10.0, ge=1, description="a centreline shorter than this (px) is no thread")
     max_off_thread: float = Field(0.2, ge=0, le=1, description="largest fraction of the traced path allowed off the thread's mask")
     spacing_px: float = Field(1.0, gt=0, le=20, description="centreline sample spacing (px)")
@@ -48,7 +47,7 @@ class TracerParams(Params):
     halfwidth_px: float = Field(6.0, gt=0, le=30, description="half-width (px) of the response profile sampled across the thread to find its ridge")
     on_level: float = Field(0.4, ge=0, lt=1, description="a point counts as off the thread where the filter response is below this fraction of the thread's ridge level, and end candidates must reach it (0: the mask alone)")
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
-    end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: its half-level contour rounds the thread's end; 0: where it falls)")
+    end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: a clean rounded end; 2.75, measured on the synthetic scenes: the entry hole darkens past the end; 0: where it falls)")
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
 
 
@@ -94,12 +93,14 @@ def quick_pixels(
     max_slope: float,
     *,
     max_time: float = np.inf,
+    response: np.ndarray | None = None,
+    min_response: float = 0.0,
     around: tuple[int, int] | None = None,
     radius: int = 0,
 ) -> np.ndarray:
     """The subset of ``pixels`` (optionally only within ``radius`` of ``around``) whose arrival
-    slope is at most ``max_slope`` (the pixels the front crossed at the thread's pace) and whose
-    arrival time is at most ``max_time``."""
+    slope is at most ``max_slope`` (the pixels the front crossed at the thread's pace), whose
+    arrival time is at most ``max_time`` and whose ``response`` is at least ``min_response``."""
     h, w = pixels.shape
     if around is None:
         x0, y0, x1, y1 = 0, 0, w, h
@@ -111,6 +112,8 @@ def quick_pixels(
     out = np.zeros_like(pixels)
     if len(xs):
         keep = (arrival_slope(time, xs, ys) <= max_slope) & (time[ys, xs] <= max_time)
+        if response is not None and min_response > 0:
+            keep &= response[ys, xs] >= min_response
         out[ys[keep], xs[keep]] = True
     return out
 

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
 from suturekit.framework.errors import ReconstructionError
 
 
@@ -59,7 +58,7 @@ def thread_component(
     anchor = (int(wx[nearest] + x0), int(wy[nearest] + y0))
     as_u8 = mask.astype(np.uint8)
     bridged = cv2.dilate(as_u8, _disk(bridge_px)) if bridge_px > 0 else as_u8
-    count, labels = cv2.connectedComponents(bridged, connectivity=8, ltype=cv2.CV_32S)
+    _, labels = cv2.connectedComponents(bridged, connectivity=8, ltype=cv2.CV_32S)
     region = labels == labels[anchor[1], anchor[0]]
     return ThreadComponent(pixels=region & mask, region=region, anchor=anchor)
 

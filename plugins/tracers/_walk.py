@@ -18,6 +18,7 @@ from __future__ import annotations
 from bisect import bisect_right, insort
 from dataclasses import dataclass
 from functools import lru_cache
+from itertools import pairwise
 
 import numpy as np
 
@@ -79,9 +80,11 @@ def _step_on_ring(
     heading: tuple[float, float] | None = None,
     bend_weight: float = 0.0,
 ) -> tuple[float, int, int]:
-    """eq. 22 with ties: among the non-frozen ring pixels whose arrival time is within ``window``
-    of the smallest, the one with the highest score: ``response`` plus ``bend_weight`` times the
-    cosine between the step and ``heading`` (so a straight continuation beats a sharp turn)."""
+    """eq. 22 with ties: among the non-frozen ring pixels whose arrival time exceeds the current
+    one (or the smallest, if larger) by at most ``window``, the one with the highest score:
+    ``response`` plus ``bend_weight`` times the cosine between the step and ``heading`` (so a
+    straight continuation beats a sharp turn). Anchored at the current time, a step along the
+    thread (one typical increase) ties with a step sideways along an iso-time line (none)."""
     h, w = time.shape
     cands = []
     best = np.inf
@@ -91,11 +94,10 @@ def _step_on_ring(
             t = float(time[ny, nx])
             if t < np.inf:  # NaN and inf are never candidates
                 cands.append((t, dx, dy))
-                if t < best:
-                    best = t
+                best = min(best, t)
     if not cands:
         return np.inf, -1, -1
-    limit = best + window
+    limit = max(best, float(time[y, x])) + window
     top, bx, by, bt = -np.inf, -1, -1, best
     for t, dx, dy in cands:
         if t <= limit:
@@ -114,7 +116,7 @@ def join_pixels(points: np.ndarray) -> np.ndarray:
     if len(points) < 2:
         return points.copy()
     pieces = [points[:1]]
-    for a, b in zip(points[:-1], points[1:]):
+    for a, b in pairwise(points):
         n = int(np.abs(b - a).max())
         if n == 0:
             continue
@@ -180,8 +182,8 @@ def front_propagation(
     the last point on the thread is the turning point.
 
     ``response`` with ``tie`` > 0 breaks near-ties of eq. 22 by the filter response: candidates
-    whose arrival time is within ``tie`` times a typical step's increase (the median of the
-    walk's last increases) of the smallest are equally quick, and the one on the strongest ridge
+    whose arrival time exceeds the current point's by at most ``tie`` times a typical step's
+    increase (the median of the walk's last increases) are equally quick, and the one on the strongest ridge
     wins. Where the potential saturates over the whole thread (a capped
     potential, or a wide thread) the arrival map alone cannot tell the centreline from the
     thread's flanks, nor the thread from a fainter line crossing it; the response can.

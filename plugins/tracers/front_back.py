@@ -7,11 +7,19 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import StageContext, Tracer
 
-from ._common import Trace, TracerParams, check_inputs, find_thread, finish, quick_pixels, run_plugin, walk_step
+from ._common import (
+    Trace,
+    TracerParams,
+    check_inputs,
+    find_thread,
+    finish,
+    quick_pixels,
+    run_plugin,
+    walk_step,
+)
 from ._thread import end_in_roi
 from ._walk import arrival_slope, back_propagation, front_propagation, ring_branches
 
@@ -26,9 +34,9 @@ class FrontBackParams(TracerParams):
     chi: int = Field(10, ge=1, le=1000, description="turning-point tolerance χ: stop when this many path points have larger arrival times than the current one (Fig. 5)")
     roi_size_px: int = Field(41, ge=3, le=401, description="side (px) of the region of interest around the turning point in which the end is refined")
     step_px: int | None = Field(None, ge=1, le=20, description="walk step radius r (candidates on the ring at distance r, the (2r+1)² square frozen); 1 is the paper's 8-neighbour rule; None: the thread's half-width near the tip + 1")
-    tie: float = Field(1.0, ge=0, le=10, description="front propagation: candidates whose arrival-time increase is within (1 + tie) times the smallest tie, and the strongest filter response among them wins (0: eq. 22 alone)")
+    tie: float = Field(1.5, ge=0, le=10, description="front propagation: candidates at most this many typical step increases later than the current point tie, and the strongest filter response among them wins (0: eq. 22 alone)")
     straightness: float = Field(1.0, ge=0, le=10, description="front propagation: among tied candidates, the response is credited this fraction of the thread's ridge level times the cosine of the turn (0: no preference for going straight)")
-    max_off_thread_px: float = Field(30.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread's mask (needed with a ridge potential, whose front does not turn round the end)")
+    max_off_thread_px: float = Field(30.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread (off the mask or below on_level); the turning point is then the last point on it (a ridge potential's front does not turn round the end)")
 
 
 def trace_front_back(
@@ -48,11 +56,13 @@ def trace_front_back(
     2. front propagation from the tip (eq. 22, frozen set, Fig. 4) to the turning point p_turn
        (tolerance χ, Fig. 5), or to where the walk leaves the thread (`front_propagation`); where
        several lines leave the tip (`ring_branches`) each is walked and the longest walk is kept;
-    3. end refinement: in the RoI of side ``roi_size_px`` centred on p_turn, the end p_e is the
-       mask pixel with the largest arrival time among those the front crossed at the thread's
-       pace (arrival-map slope at most ``max_slowdown`` times the median slope along the front
-       walk, eq. 12) and reached no later than the thread's pace allows from p_turn — the far end
-       along the thread, not its slow blurred rim nor clutter behind a slow gap;
+    3. end refinement (the rule chosen here for "refined with the filter's mask"): in the RoI of
+       side ``roi_size_px`` centred on p_turn, the end p_e is the mask pixel with the largest
+       arrival time among those that look like the thread — crossed by the front at most
+       ``max_slowdown`` times slower than along the walk (arrival-map slope, eq. 12), with a
+       response of at least ``on_level`` times the walk's ridge level, and reached no later than
+       the thread's pace allows from p_turn: the far end along the thread, not its slow blurred
+       rim, a fainter line carrying on from the end, nor clutter behind a slow gap;
     4. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
     5. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
        accuracy (`refine_centerline`), and its end placed where the response along the axis
@@ -61,8 +71,17 @@ def trace_front_back(
     ``time`` is the arrival map from the tip (inf where not reached), ``response`` the filter
     response, ``mask`` the thread mask, ``tip`` (x, y); all in the same (rectified) pixels.
     ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
-    that show the original image, `valid_region`). Options are the fields of `FrontBackParams`. Raises ReconstructionError when there is no thread
-    to trace.
+    that show the original image, `valid_region`). Options are the fields of `FrontBackParams`.
+    Raises ReconstructionError when there is no thread to trace.
+
+    Where this departs from the paper, and why (each can be turned off to get the paper's rule):
+    the walk steps on a ring of radius ``step_px`` (1 is the paper's 8-neighbourhood), since on
+    a thread several pixels wide the 1-pixel walk circles the tip along its own iso-time lines;
+    near-ties of eq. 22 go to the strongest, straightest candidate (``tie``, ``straightness``),
+    since a saturated potential cannot tell the centreline from the flanks nor the thread from a
+    fainter crossing line; and the walk also stops where it leaves the thread
+    (``max_off_thread_px``, ``on_level``), since a ridge potential's front does not come back
+    round the far end as the boundary potential's does (Fig. 5).
     """
     p = params if params is not None else FrontBackParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
@@ -83,11 +102,10 @@ def trace_front_back(
     turning = (int(front.path[front.turning_index, 0]), int(front.path[front.turning_index, 1]))
     # reachable from the turning point at the thread's pace: not clutter behind a slow gap
     reach = float(time[turning[1], turning[0]]) + p.roi_size_px * p.max_slowdown * pace
-    strong = mask
-    if p.on_level > 0 and np.isfinite(front.ridge_level):
-        strong = mask & (response >= p.on_level * front.ridge_level)
+    level = p.on_level * front.ridge_level if np.isfinite(front.ridge_level) else 0.0
     candidates = quick_pixels(
-        time, strong, pace * p.max_slowdown, max_time=reach, around=turning, radius=p.roi_size_px // 2
+        time, mask, pace * p.max_slowdown, max_time=reach, response=response, min_response=level,
+        around=turning, radius=p.roi_size_px // 2,
     )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:
@@ -107,5 +125,5 @@ class FrontBack(Tracer):
 
 
 @hookimpl
-def suturekit_register_plugins(register) -> None:  # noqa: ANN001
+def suturekit_register_plugins(register) -> None:
     register(FrontBack)

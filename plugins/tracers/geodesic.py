@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import StageContext, Tracer
 
@@ -108,5 +107,5 @@ class Geodesic(Tracer):
 
 
 @hookimpl
-def suturekit_register_plugins(register) -> None:  # noqa: ANN001
+def suturekit_register_plugins(register) -> None:
     register(Geodesic)

@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.tracing import dense_polyline, distance_to_polyline, ridge_response
-
 from suturekit.plugins.tracers import (
     locate_end,
     polyline_length,

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pydantic
 import pytest
-from helpers.tracing import dense_polyline, distance_to_polyline, grid_arrival, ridge_cost, ridge_response, u_curve
-
+from helpers.tracing import (
+    dense_polyline,
+    distance_to_polyline,
+    grid_arrival,
+    ridge_cost,
+    ridge_response,
+    u_curve,
+)
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import StageContext, Tracer
 from suturekit.framework.types import POINT2, POINTS2
@@ -92,7 +98,7 @@ def test_clutter_stuck_to_the_thread_is_not_its_end(name):
 
 @pytest.mark.parametrize("name", TRACE_FUNCTIONS)
 def test_tip_on_background(name, u_scene):
-    curve, time, response, mask = u_scene
+    _, time, response, mask = u_scene
     with pytest.raises(ReconstructionError, match="background"):
         TRACE_FUNCTIONS[name](time, response, mask, np.array([45.0, 60.0]))
 
@@ -154,7 +160,7 @@ def test_plugin_contract(name, u_scene):
 
 @pytest.mark.parametrize("name", PLUGINS)
 def test_plugin_failure_names_stage_and_view(name, u_scene):
-    curve, time, response, mask = u_scene
+    _, time, response, mask = u_scene
     ctx = StageContext(stage="trace", view="right", rng=np.random.default_rng(0))
     with pytest.raises(ReconstructionError) as info:
         PLUGINS[name]().run({"time": time, "response": response, "mask": mask, "tip": np.array([45.0, 60.0])}, ctx)
@@ -187,3 +193,64 @@ def test_keypoints_resample_to_the_requested_count(u_scene):
     steps = np.hypot(*np.diff(trace.centerline, axis=0).T)
     spacing = polyline_length(full.centerline) / 24
     assert np.all(np.abs(steps - spacing) < 0.12 * spacing)  # chords across the bend are shorter
+
+
+def lines_scene(shape, strong, faint=(), faint_level=0.45, sigma=1.2):
+    """A response with strong lines (1.0) and faint ones (``faint_level``), its mask and the
+    arrival map from the first strong line's first point."""
+    response = np.zeros(shape, np.float32)
+    for line in strong:
+        response = np.maximum(response, ridge_response(shape, line, sigma))
+    for line in faint:
+        response = np.maximum(response, faint_level * ridge_response(shape, line, sigma))
+    src = np.round(strong[0][0]).astype(int)
+    time = grid_arrival(ridge_cost(response), (int(src[0]), int(src[1])))
+    return time, response, response > 0.2
+
+
+def test_front_back_keeps_to_the_thread_across_a_fainter_crossing_line():
+    # a saturating potential (s = 10, w = 0.1) makes the faint line (0.45) about as quick as the
+    # thread: eq. 22 alone follows it at the crossing; the response tie-break does not
+    thread = dense_polyline(np.array([[10.0, 30.0], [110.0, 30.0]]))
+    crossing = dense_polyline(np.array([[70.0, 5.0], [50.0, 55.0]]))
+    shape = (60, 120)
+    response = np.maximum(ridge_response(shape, thread, 1.8), 0.45 * ridge_response(shape, crossing, 1.8))
+    time = grid_arrival(ridge_cost(response, s=10.0, xi=0.1, w=0.1), (10, 30))
+    mask = response > 0.2
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0])
+    assert np.hypot(*(trace.end - thread[-1])) < 2.0, trace.end
+    assert distance_to_polyline(trace.centerline, thread).max() < 1.0
+    paper_rule = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0], tie=0.0)
+    assert np.hypot(*(paper_rule.end - thread[-1])) > 10.0
+
+
+def test_front_back_stops_where_the_thread_ends_though_a_fainter_line_carries_on():
+    thread = dense_polyline(np.array([[10.0, 30.0], [80.0, 30.0]]))
+    crease = dense_polyline(np.array([[80.0, 30.0], [115.0, 30.0]]))
+    time, response, mask = lines_scene((60, 120), [thread], [crease], faint_level=0.3)
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0])
+    assert np.hypot(*(trace.end - thread[-1])) < 3.0, trace.end
+    assert trace.turning_point[0] < 95
+
+
+def test_front_back_takes_the_longer_of_two_lines_leaving_the_tip():
+    thread = dense_polyline(np.array([[30.0, 30.0], [110.0, 30.0]]))
+    stub = dense_polyline(np.array([[30.0, 30.0], [12.0, 12.0]]))  # a short line also at the tip
+    time, response, mask = lines_scene((60, 120), [thread, stub])
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0])
+    assert np.hypot(*(trace.end - thread[-1])) < 2.0, trace.end
+
+
+@pytest.mark.parametrize("name", TRACE_FUNCTIONS)
+def test_valid_region_cuts_off_a_replicated_border_streak(name):
+    # the thread ends at x = 70 where the original image ends; the rectified image's replicated
+    # border smears it on to x = 115
+    thread = dense_polyline(np.array([[10.0, 30.0], [70.0, 30.0]]))
+    streak = dense_polyline(np.array([[70.0, 30.0], [115.0, 30.0]]))
+    time, response, mask = lines_scene((60, 120), [thread, streak])
+    valid = np.zeros_like(mask)
+    valid[:, :71] = True
+    cut = TRACE_FUNCTIONS[name](time, response, mask, thread[0], valid=valid)
+    assert cut.end[0] < 71.5
+    whole = TRACE_FUNCTIONS[name](time, response, mask, thread[0])
+    assert whole.end[0] > 110

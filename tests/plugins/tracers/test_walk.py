@@ -1,10 +1,11 @@
 """Front and back propagation on hand-made arrival maps (Section IV-C, eq. 22, Fig. 4-5)."""
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from helpers.tracing import grid_arrival
-
 from suturekit.plugins.tracers import back_propagation, descent_path, front_propagation
 from suturekit.plugins.tracers._walk import arrival_slope, join_pixels, ring_offsets
 
@@ -42,7 +43,7 @@ def naive_walk(time: np.ndarray, start: tuple[int, int], steps: int) -> list[tup
 def test_zigzag_trap_is_real_without_the_frozen_set():
     path = naive_walk(band_map(), (5, 10), 6)
     xs = [x for x, _ in path]
-    assert any(b < a for a, b in zip(xs, xs[1:])), f"the naive walk should step back: {path}"
+    assert any(b < a for a, b in pairwise(xs)), f"the naive walk should step back: {path}"
 
 
 def test_frozen_set_walks_straight_along_the_band():
