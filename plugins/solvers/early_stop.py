@@ -40,8 +40,11 @@ def source_component(
     seed = _nearest_on(region, source, snap_radius_px)
     if seed is None:
         return None
-    _count, labels = cv2.connectedComponents(region, connectivity=8, ltype=cv2.CV_32S)
-    return labels == labels[seed[1], seed[0]]
+    # a flood fill from the seed visits only its component (labelling all of them costs more)
+    filled = np.zeros((region.shape[0] + 2, region.shape[1] + 2), np.uint8)
+    flags = 8 | cv2.FLOODFILL_MASK_ONLY | (1 << 8)  # 8-connected, write 1 into `filled` only
+    cv2.floodFill(region, filled, seed, 1, 0, 0, flags)
+    return np.ascontiguousarray(filled[1:-1, 1:-1]).view(bool)
 
 
 def _nearest_on(region: np.ndarray, source: np.ndarray, radius: float) -> tuple[int, int] | None:
