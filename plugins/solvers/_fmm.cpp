@@ -43,6 +43,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -510,8 +511,9 @@ py::tuple march(SpeedArray speed, SourceArray sources, int scheme, int order, in
   MarchStats stats;
   {
     py::gil_scoped_release release;
-    std::vector<int32_t> state(static_cast<size_t>(height * width));
-    grid.state = state.data();
+    // left uninitialised here: march_core fills it (a vector would zero it first)
+    const std::unique_ptr<int32_t[]> state(new int32_t[static_cast<size_t>(height * width)]);
+    grid.state = state.get();
     stats = march_core(grid, source_pixels, scheme, order, combine, source_radius, mask, max_time);
   }
   return py::make_tuple(time, stats.frozen, stats.heap_peak);
