@@ -3,8 +3,8 @@ error, success rate and time per trace, for front-back and geodesic.
 
     .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
 
-Each scene is rendered, rectified, filtered (Frangi, the ridge potential) and marched (MFMM, early
-stop on the mask) once per view; both tracers then run on the same arrival map from the truth
+Each scene is rendered, rectified, filtered (the Frangi plugin, polarity from the tip; its other
+parameters the defaults unless given) and marched (MFMM, early stop on the mask) once per view; both tracers then run on the same arrival map from the truth
 tip. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
 means are over the successful traces; time is the tracer alone, best of 3.
 """
@@ -19,11 +19,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from helpers.tracer_scenes import OutOfFrame, prepare_view, scores  # noqa: E402
-
-from suturekit.framework.errors import ReconstructionError  # noqa: E402
-from suturekit.framework.synth import SCENARIOS, generate_scene  # noqa: E402
-from suturekit.plugins.tracers import trace_front_back, trace_geodesic  # noqa: E402
+from helpers.tracer_scenes import OutOfFrame, prepare_view, scores
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.synth import SCENARIOS, generate_scene
+from suturekit.plugins.tracers import trace_front_back, trace_geodesic
 
 TRACERS = {"front-back": trace_front_back, "geodesic": trace_geodesic}
 SUCCESS_END_PX = 10.0
@@ -35,25 +34,30 @@ def main() -> None:
     parser.add_argument("--size", default="1280x720")
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--scenario", action="append", help="only these scenarios")
-    parser.add_argument("--potential", default="ridge", choices=("ridge", "boundary"))
-    parser.add_argument("--s", type=float, help="potential gain s (default: the framework's)")
-    parser.add_argument("--xi", type=float, help="potential offset ξ (default: the framework's)")
-    parser.add_argument("--w", type=float, help="potential constant w (default: the framework's)")
-    parser.add_argument("--threshold", type=float, default=0.05, help="mask threshold on the response")
+    parser.add_argument("--potential", choices=("ridge", "boundary"), help="potential form (default: the filter's)")
+    parser.add_argument("--s", type=float, help="potential gain s (default: the filter's)")
+    parser.add_argument("--xi", type=float, help="potential offset ξ (default: the filter's)")
+    parser.add_argument("--w", type=float, help="potential constant w (default: the filter's)")
+    parser.add_argument("--threshold", type=float, help="mask threshold on the response (default: the filter's)")
+    parser.add_argument("--grey", choices=("luma", "contrast"), help="grey conversion (default: the filter's)")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     results: dict[str, list[dict]] = {name: [] for name in TRACERS}
     skipped: list[str] = []
-    potential_params = {k: v for k, v in (("s", args.s), ("xi", args.xi), ("w", args.w)) if v is not None}
+    filter_params = {
+        k: v
+        for k, v in (("potential", args.potential), ("s", args.s), ("xi", args.xi), ("w", args.w),
+                     ("threshold", args.threshold), ("grey", args.grey))
+        if v is not None
+    }
     for scenario in args.scenario or SCENARIOS:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
             scene = generate_scene(seed, scenario, size=size)
             for view_name in ("left", "right"):
                 try:
-                    view = prepare_view(scene, view_name, potential=args.potential, threshold=args.threshold,
-                                        potential_params=potential_params)
+                    view = prepare_view(scene, view_name, filter_params=filter_params)
                 except OutOfFrame as exc:
                     skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
                     continue
@@ -74,7 +78,7 @@ def main() -> None:
                     results[name].append(row)
                     if args.verbose:
                         print(name, _line(row), flush=True)
-    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, {args.potential} potential {potential_params or 'defaults'}, threshold {args.threshold})")
+    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, Frangi polarity auto, filter params {filter_params or 'defaults'}, MFMM)")
     print(f"{'tracer':12s} {'success':>8s} {'end med':>8s} {'end p90':>8s} {'2D mean':>8s} {'2D max':>8s} {'ms/trace':>9s}")
     for name, rows in results.items():
         ok = [r for r in rows if r["ok"]]

@@ -6,18 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from suturekit.framework.imageops import auto_polarity, to_gray
-from suturekit.framework.potential import potential_image
+from suturekit.framework.plugin import StageContext
 from suturekit.framework.stereo import Rectification
 from suturekit.framework.synth import generate_scene
-from suturekit.plugins.filters import frangi
+from suturekit.plugins.filters.frangi import Frangi, FrangiParams
 from suturekit.plugins.solvers import arrival_time
 from suturekit.plugins.tracers._common import valid_region
-
-#: The settings the tracers are measured with (the paper's filter, the ridge potential, MFMM).
-SIGMAS = (1.0, 2.0, 3.0, 4.0)
-THRESHOLD = 0.05
 
 
 class OutOfFrame(Exception):
@@ -39,8 +33,11 @@ class View:
     valid: np.ndarray | None = None
 
 
-def prepare_view(scene, view: str, *, sigmas=SIGMAS, threshold=THRESHOLD, potential="ridge", scheme="mfmm",
-                 potential_params: dict | None = None) -> View:
+def prepare_view(scene, view: str, *, filter_params: dict | None = None, scheme: str = "mfmm") -> View:
+    """Rectify one view and run the pipeline's stages before the tracer on it: the Frangi filter
+    plugin (polarity from the truth tip, unless ``filter_params`` say otherwise; they may also set
+    the potential's s, xi, w, the mask threshold, grey) and the solver from the tip, stopping
+    early on the mask."""
     rect = Rectification.from_calibration(scene.calibration)
     image = rect.rectify_image(scene.left if view == "left" else scene.right, view)
     truth = scene.truth[view]
@@ -50,13 +47,12 @@ def prepare_view(scene, view: str, *, sigmas=SIGMAS, threshold=THRESHOLD, potent
     if not inside.all():
         raise OutOfFrame(f"{(~inside).sum()} of {len(centerline)} truth points outside the rectified {view} image")
     tip = centerline[0].copy()
-    gray = to_gray(image)
-    response = frangi(gray, sigmas, polarity=auto_polarity(gray, tip))
-    mask = response > threshold
-    speed = 1.0 / potential_image(response, form=potential, **(potential_params or {}))
-    time = arrival_time(speed, tip[None, :], scheme=scheme, stop_mask=mask)
-    valid = valid_region(rect, view, gray.shape)
-    return View(view, time, response, mask, tip, centerline[-1].copy(), centerline, gray.shape, valid)
+    ctx = StageContext(stage="enhance", view=view, rng=np.random.default_rng(0), rectification=rect, image_shape=(h, w))
+    params = FrangiParams(**{"polarity": "auto", **(filter_params or {})})
+    out = Frangi(params).run({"image": image, "tip": tip}, ctx)
+    time = arrival_time(1.0 / out["potential"], tip[None, :], scheme=scheme, stop_mask=out["mask"])
+    valid = valid_region(rect, view, (h, w))
+    return View(view, time, out["response"], out["mask"], tip, centerline[-1].copy(), centerline, (h, w), valid)
 
 
 def scene_views(seed: int, scenario: str, size=(1280, 720), **options) -> list[View]:
