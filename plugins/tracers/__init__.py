@@ -1,23 +1,35 @@
 """Tracers: from the arrival-time map and the tip to the ordered centreline (Section IV-C).
 
-- ``front-back`` (`FrontBack`): the paper's front propagation with a frozen set, turning point,
-  end refinement in a region of interest and back propagation (Algorithm 2, Fig. 4-5).
-- ``geodesic`` (`Geodesic`): the farthest thread pixel in arrival time and the steepest descent.
+- ``front-back`` (`FrontBack`, `trace_front_back`): the paper's front propagation with a frozen
+  set, turning point, end refinement in a region of interest and back propagation (Algorithm 2,
+  Fig. 4-5), made robust to wide threads, crossings and clutter (see `trace_front_back`).
+- ``geodesic`` (`Geodesic`, `trace_geodesic`): the classical minimal path — the thread pixel
+  farthest from the tip in arrival time, then the steepest descent back to the tip.
 
-The pure functions work on numpy arrays without the framework.
+Both end with the same sub-pixel centreline (`refine_centerline`, `locate_end`). The pure
+functions work on numpy arrays without the framework; points are (x, y) pixels.
 """
 from ._centerline import (
     locate_end,
     polyline_length,
     refine_centerline,
     resample_polyline,
+    ridge_halfwidth,
+    ridge_offsets,
     smooth_polyline,
 )
-from ._common import Trace, TracerParams
+from ._common import Trace, TracerParams, valid_region
 from ._thread import ThreadComponent, thread_component
-from ._walk import FrontPropagation, back_propagation, descent_path, front_propagation
+from ._walk import (
+    FrontPropagation,
+    arrival_slope,
+    back_propagation,
+    descent_path,
+    front_propagation,
+    ring_branches,
+)
 from .front_back import FrontBack, FrontBackParams, trace_front_back
-from .geodesic import Geodesic, GeodesicParams, trace_geodesic
+from .geodesic import Geodesic, GeodesicParams, thread_end, trace_geodesic
 
 __all__ = [
     "FrontBack",
@@ -28,6 +40,7 @@ __all__ = [
     "ThreadComponent",
     "Trace",
     "TracerParams",
+    "arrival_slope",
     "back_propagation",
     "descent_path",
     "front_propagation",
@@ -35,8 +48,13 @@ __all__ = [
     "polyline_length",
     "refine_centerline",
     "resample_polyline",
+    "ridge_halfwidth",
+    "ridge_offsets",
+    "ring_branches",
     "smooth_polyline",
     "thread_component",
+    "thread_end",
     "trace_front_back",
     "trace_geodesic",
+    "valid_region",
 ]

@@ -39,6 +39,13 @@ def pixel_of(point: np.ndarray | tuple[float, float], shape: tuple[int, int]) ->
     return ix, iy
 
 
+def _median(values: list[float]) -> float:
+    """The median of a short list (numpy's costs more than the walk step it is used in)."""
+    ordered = sorted(values)
+    n = len(ordered)
+    return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+
+
 @lru_cache(maxsize=32)
 def ring_offsets(radius: int) -> tuple[tuple[int, int], ...]:
     """(dx, dy) of the square ring at Chebyshev distance ``radius``, going round from +x."""
@@ -69,12 +76,20 @@ def _quickest_on_ring(
     return float(best), bx, by
 
 
+@lru_cache(maxsize=32)
+def _ring_arrays(radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ring's dx, dy and unit directions as arrays (for the vectorised step)."""
+    ring = np.array(ring_offsets(radius), dtype=np.int64)
+    length = np.hypot(ring[:, 0], ring[:, 1])
+    return ring[:, 0], ring[:, 1], ring[:, 0] / length, ring[:, 1] / length
+
+
 def _step_on_ring(
     time: np.ndarray,
     frozen: np.ndarray,
     x: int,
     y: int,
-    ring: tuple[tuple[int, int], ...],
+    radius: int,
     response: np.ndarray,
     window: float,
     heading: tuple[float, float] | None = None,
@@ -86,27 +101,22 @@ def _step_on_ring(
     straight continuation beats a sharp turn). Anchored at the current time, a step along the
     thread (one typical increase) ties with a step sideways along an iso-time line (none)."""
     h, w = time.shape
-    cands = []
-    best = np.inf
-    for dx, dy in ring:
-        nx, ny = x + dx, y + dy
-        if 0 <= nx < w and 0 <= ny < h and not frozen[ny, nx]:
-            t = float(time[ny, nx])
-            if t < np.inf:  # NaN and inf are never candidates
-                cands.append((t, dx, dy))
-                best = min(best, t)
-    if not cands:
+    dx, dy, ux, uy = _ring_arrays(radius)
+    nx, ny = dx + x, dy + y
+    inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
+    if not inside.all():
+        nx, ny, ux, uy = nx[inside], ny[inside], ux[inside], uy[inside]
+    t = time[ny, nx]
+    ok = ~frozen[ny, nx] & (t < np.inf)  # NaN and inf are never candidates
+    if not ok.any():
         return np.inf, -1, -1
-    limit = max(best, float(time[y, x])) + window
-    top, bx, by, bt = -np.inf, -1, -1, best
-    for t, dx, dy in cands:
-        if t <= limit:
-            score = float(response[y + dy, x + dx])
-            if heading is not None and bend_weight > 0:
-                score += bend_weight * (dx * heading[0] + dy * heading[1]) / np.hypot(dx, dy)
-            if score > top:
-                top, bx, by, bt = score, x + dx, y + dy, t
-    return bt, bx, by
+    best = float(t[ok].min())
+    ok &= t <= max(best, float(time[y, x])) + window
+    score = response[ny, nx].astype(np.float64)
+    if heading is not None and bend_weight > 0:
+        score = score + bend_weight * (ux * heading[0] + uy * heading[1])
+    k = int(np.argmax(np.where(ok, score, -np.inf)))
+    return float(t[k]), int(nx[k]), int(ny[k])
 
 
 def join_pixels(points: np.ndarray) -> np.ndarray:
@@ -213,15 +223,15 @@ def front_propagation(
             bx, by = int(first[0]), int(first[1])
             best = float(time[by, bx])
         elif ties and increases:
-            window = tie * float(np.median(increases[-16:]))
+            window = tie * _median(increases[-16:])
             heading = None
             if straightness > 0 and len(xs) >= 2:
                 back = max(len(xs) - 4, 0)
                 hx, hy = x - xs[back], y - ys[back]
                 norm = float(np.hypot(hx, hy))
                 heading = (hx / norm, hy / norm) if norm > 0 else None
-            weight = straightness * (float(np.median(ridge_values[-32:])) if ridge_values else 1.0)
-            best, bx, by = _step_on_ring(time, frozen, x, y, ring, response, window, heading, weight)  # type: ignore[arg-type]
+            weight = straightness * (_median(ridge_values[-32:]) if ridge_values else 1.0)
+            best, bx, by = _step_on_ring(time, frozen, x, y, int(step), response, window, heading, weight)  # type: ignore[arg-type]
         else:
             best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
         if best > sorted_times[0] and bx >= 0 and best - float(time[y, x]) > 0:
@@ -243,7 +253,7 @@ def front_propagation(
             if on and use_level:
                 r = float(response[y, x])  # type: ignore[index]
                 if ridge_values:
-                    on = r >= on_level * float(np.median(ridge_values[-32:]))
+                    on = r >= on_level * _median(ridge_values[-32:])
                 if on:
                     ridge_values.append(r)
             if on:
@@ -256,7 +266,7 @@ def front_propagation(
     path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
     if turning is None:
         turning = last_on_thread if thread is not None else len(path) - 1
-    level = float(np.median(ridge_values[-32:])) if ridge_values else float("nan")
+    level = _median(ridge_values[-32:]) if ridge_values else float("nan")
     return FrontPropagation(path=path, turning_index=int(turning), reason=reason, ridge_level=level)
 
 

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import (
@@ -21,13 +22,8 @@ from ._common import (
     walk_step,
 )
 from ._thread import end_in_roi
-from ._walk import arrival_slope, back_propagation, front_propagation, ring_branches
-
-try:  # the lead adds the hook markers; until then the function is plain
-    from suturekit.framework.hookspecs import hookimpl
-except ImportError:  # pragma: no cover
-    def hookimpl(fn):  # type: ignore[no-redef]
-        return fn
+from ._walk import arrival_slope, back_propagation, descent_path, front_propagation, ring_branches
+from .geodesic import GeodesicParams, thread_end
 
 
 class FrontBackParams(TracerParams):
@@ -36,6 +32,7 @@ class FrontBackParams(TracerParams):
     step_px: int | None = Field(None, ge=1, le=20, description="walk step radius r (candidates on the ring at distance r, the (2r+1)² square frozen); 1 is the paper's 8-neighbour rule; None: the thread's half-width near the tip + 1")
     tie: float = Field(1.5, ge=0, le=10, description="front propagation: candidates at most this many typical step increases later than the current point tie, and the strongest filter response among them wins (0: eq. 22 alone)")
     straightness: float = Field(1.0, ge=0, le=10, description="front propagation: among tied candidates, the response is credited this fraction of the thread's ridge level times the cosine of the turn (0: no preference for going straight)")
+    extend: bool = Field(True, description="after the end is refined in the RoI, carry on to the thread's farthest pixel in arrival time (the geodesic end) if the way down from it passes through that end: the front walk stopped short")
     max_off_thread_px: float = Field(30.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread (off the mask or below on_level); the turning point is then the last point on it (a ridge potential's front does not turn round the end)")
 
 
@@ -63,8 +60,10 @@ def trace_front_back(
        response of at least ``on_level`` times the walk's ridge level, and reached no later than
        the thread's pace allows from p_turn: the far end along the thread, not its slow blurred
        rim, a fainter line carrying on from the end, nor clutter behind a slow gap;
-    4. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
-    5. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
+    4. with ``extend``: if the thread's farthest pixel in arrival time (`thread_end`) lies beyond
+       p_e on the same way down to the tip, the walk stopped short and that pixel is p_e;
+    5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
+    6. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
        accuracy (`refine_centerline`), and its end placed where the response along the axis
        falls off (`locate_end`).
 
@@ -81,7 +80,8 @@ def trace_front_back(
     since a saturated potential cannot tell the centreline from the flanks nor the thread from a
     fainter crossing line; and the walk also stops where it leaves the thread
     (``max_off_thread_px``, ``on_level``), since a ridge potential's front does not come back
-    round the far end as the boundary potential's does (Fig. 5).
+    round the far end as the boundary potential's does (Fig. 5); several lines leaving the tip
+    are each walked, and the walk may be extended (``extend``).
     """
     p = params if params is not None else FrontBackParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
@@ -110,8 +110,23 @@ def trace_front_back(
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:
         raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
+    if p.extend:
+        end = _extend_along_thread(time, response, mask, thread, p, end, step)
     contour = back_propagation(time, end, step=step)
     return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
+
+
+def _extend_along_thread(time, response, mask, thread, p: FrontBackParams, end: tuple[int, int], step: int):
+    """If the thread's farthest pixel in arrival time (`thread_end`, the geodesic tracer's end)
+    lies beyond ``end`` on the same way down to the tip — its steepest descent passes through
+    ``end`` — the front walk stopped short (a shadow strand beside the thread, a faint stretch)
+    and that pixel is the end."""
+    far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level))
+    if far is None or not time[far[1], far[0]] > time[end[1], end[0]]:
+        return end
+    way = descent_path(time, far)
+    gap = np.hypot(way[:, 0] - end[0], way[:, 1] - end[1]).min()
+    return far if gap <= step + 1 else end
 
 
 class FrontBack(Tracer):

@@ -7,16 +7,11 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin
 from ._walk import arrival_slope, descent_path
-
-try:  # the lead adds the hook markers; until then the function is plain
-    from suturekit.framework.hookspecs import hookimpl
-except ImportError:  # pragma: no cover
-    def hookimpl(fn):  # type: ignore[no-redef]
-        return fn
 
 
 class GeodesicParams(TracerParams):
