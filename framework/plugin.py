@@ -222,6 +222,11 @@ class Filter(Plugin):
             if polarity == "auto":
                 polarity = auto_polarity(gray, inputs.get("tip"))
         response, scale = self.enhance(gray, polarity)
+        rect = getattr(ctx, "rectification", None)
+        if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):
+            valid = rect.valid_mask(ctx.view)
+            if valid.shape == response.shape:  # no thread in the replicated border's streaks
+                response = np.where(valid, response, np.float32(0.0))
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w)  # type: ignore[attr-defined]
         return {"response": response, "mask": mask, "scale": scale, "potential": pot}

@@ -89,6 +89,7 @@ class Rectification:
     valid_roi: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]  # (x, y, w, h) per view
     _K: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)  # original intrinsics at `size`
     _maps: dict = field(default_factory=dict, repr=False)
+    _valid: dict = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     # ------------------------------------------------------------------------------ construction
@@ -185,6 +186,26 @@ class Rectification:
                 K, D, R, P = self._original(view)
                 self._maps[view] = cv2.initUndistortRectifyMap(K, D, R, P, self.size, cv2.CV_32FC1)
             return self._maps[view]
+
+    def valid_mask(self, view: str, margin: int = 2) -> np.ndarray:
+        """Bool HxW: the rectified pixels that show the original image, ``margin`` px inside
+        (the rest is the replicated border, where a line touching the image edge is smeared into
+        a long straight streak that a ridge filter would answer like a thread). Cached."""
+        key = (view, int(margin))
+        with self._lock:
+            cached = self._valid.get(key)
+        if cached is not None:
+            return cached
+        map_x, map_y = self.maps(view)
+        w, h = self.size
+        valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+        if margin > 0:
+            kernel = np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)
+            valid = cv2.erode(valid.astype(np.uint8), kernel).astype(bool)
+        valid.setflags(write=False)
+        with self._lock:
+            self._valid[key] = valid
+        return valid
 
     def rectify_image(self, image: np.ndarray, view: str) -> np.ndarray:
         """The rectified image of ``view`` (bilinear; the border replicated, never black)."""

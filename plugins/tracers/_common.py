@@ -156,20 +156,12 @@ def finish(
 
 
 def valid_region(rectification: Any, view: str | None, shape: tuple[int, int], margin: int = 2) -> np.ndarray | None:
-    """The rectified pixels that show the original image (not the replicated border that fills
-    the rest), ``margin`` px inside; None without a rectification. A line that touches the edge
-    of the original image is smeared across the replicated border into a long straight streak,
-    which a ridge filter answers like a thread."""
-    if rectification is None or view is None or not hasattr(rectification, "maps"):
+    """The rectified pixels that show the original image, ``margin`` px inside
+    (`Rectification.valid_mask`); None without a rectification or for another image size."""
+    if rectification is None or view is None or not hasattr(rectification, "valid_mask"):
         return None
-    map_x, map_y = rectification.maps(view)
-    if map_x.shape != shape:
-        return None
-    w, h = rectification.size
-    valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
-    if margin > 0:
-        valid = cv2.erode(valid.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
-    return valid
+    valid = rectification.valid_mask(view, margin)
+    return valid if valid.shape == tuple(shape) else None
 
 
 def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
