@@ -415,7 +415,8 @@ def arrival_slope(time: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarra
         inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
         there = np.full(len(xs), np.inf)
         there[inside] = time[ny[inside], nx[inside]]
-        fall = np.where(np.isfinite(there), (here - there) / length, 0.0)
+        with np.errstate(invalid="ignore"):  # inf - inf where neither was reached: masked below
+            fall = np.where(np.isfinite(there), (here - there) / length, 0.0)
         slope = np.maximum(slope, fall)
     slope[~np.isfinite(here)] = np.inf
     return slope
