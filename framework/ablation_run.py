@@ -31,8 +31,8 @@ def run_ablation(
             row = cached_row(cache, key)
             if row is None:
                 todo.append((vi, si, key))
-            else:
-                rows[(vi, si)] = row
+            else:  # two variants may resolve to one config: the row is this variant's
+                rows[(vi, si)] = {**row, "variant": variant.name}
 
     bar = None
     if progress and len(todo) > 1:
