@@ -189,7 +189,8 @@ def _spline_for_noise(t: np.ndarray, values: np.ndarray, noise_px: float):
 SMOOTHING_LADDER_PX = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
 
 
-SETTLED_CHANGE = 1e-3  # a step of the ladder that changes the length by less has settled
+SETTLED_CHANGE = 1e-3
+LADDER_MAX_POINTS = 250  # the smoothing search runs on at most about this many points  # a step of the ladder that changes the length by less has settled
 
 
 def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, rectification) -> float:
@@ -202,6 +203,12 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     Exact data settle at once (the lightest smoothing); noisy data, correlated noise too,
     further along.
     """
+    # The smoothing length is in pixels of arc, whatever the point density (lambda scales with
+    # it), so the search may run on every k-th point: the spline fit is linear but slow per point.
+    step = max(1, len(t) // LADDER_MAX_POINTS)
+    if step > 1:
+        keep = np.r_[np.arange(0, len(t) - 1, step), len(t) - 1]
+        t, uvd = t[keep], uvd[keep]
     # Below about half the spacing of the points every h interpolates them: the ladder starts there.
     scale = max(1.0, 0.5 * float(np.median(np.diff(t))) / SMOOTHING_LADDER_PX[0])
     ladder = [h * scale for h in SMOOTHING_LADDER_PX]
