@@ -123,3 +123,21 @@ def test_dask_gives_the_same_numbers_as_local(scene_set, tmp_path):
         return [{k: v for k, v in r.items() if k not in ("time_s", "timings_s")} for r in rows]
 
     assert json.dumps(numbers(local), sort_keys=True) == json.dumps(numbers(dask), sort_keys=True)
+
+
+def test_side_by_side_recording(scene_set, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from suturekit.framework.ablation_run import record_side_by_side
+
+    path = tmp_path / "ab.toml"
+    path.write_text('base = "paper"\noracle_tip = true\n[ablation]\nproduct = { arrival = ["fmm", "mfmm"] }\n')
+    ab = load_ablation(path)
+    scene = find_scenes(scene_set)[0]
+    rrd = record_side_by_side(ab, scene, tmp_path / "ablation.rrd")
+    reader = RrdReader(rrd)
+    paths = {c.entity_path for c in reader.stream()}
+    for name in ("base", "fmm", "mfmm"):
+        assert f"/variants/{name}/left/image" in paths and f"/variants/{name}/left/arrival/time" in paths
+    assert reader.blueprints()
+    assert not list(tmp_path.glob(".*.tmp"))
