@@ -8,6 +8,7 @@ The same arguments give the same bytes.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 
@@ -43,6 +44,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--length-mm", nargs="+", type=float, metavar="L", default=None,
                         help="thread lengths to cycle through (default: drawn from 50, 80, 100)")
     parser.add_argument("--size", default=DEFAULT_SIZE, help=f"image size WxH (default {DEFAULT_SIZE})")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="processes rendering in parallel (default: the CPU count); the output is the same")
     parser.set_defaults(func=main)
     return parser
 
@@ -63,7 +66,11 @@ def main(args: argparse.Namespace) -> int:
     for length in lengths or []:
         if not (5.0 <= length <= 400.0):
             raise UsageError(f"--length-mm: must be between 5 and 400 mm (got {length:g})")
-    folders = generate_dataset(args.out, args.count, args.seed, scenarios, lengths, size, progress=args.count > 1)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError(f"--workers {workers}: must be at least 1")
+    folders = generate_dataset(args.out, args.count, args.seed, scenarios, lengths, size, progress=args.count > 1,
+                               workers=workers)
     print(f"wrote {len(folders)} scene{'s' if len(folders) != 1 else ''} to {args.out} "
           f"({size[0]}x{size[1]}, seed {args.seed})", file=sys.stdout)
     return 0

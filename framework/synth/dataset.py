@@ -71,8 +71,8 @@ def write_scene(scene: Scene, folder: str | os.PathLike, png_compression: int = 
 
 def generate_dataset(out: str | os.PathLike, count: int, seed: int, scenarios: Sequence[str] | None = None,
                      lengths_mm: Sequence[float] | None = None, size: tuple[int, int] = (1280, 720),
-                     progress: bool = False) -> list[Path]:
-    """Render ``count`` scenes into ``out/NNNN-<scenario>/``.
+                     progress: bool = False, workers: int = 1) -> list[Path]:
+    """Render ``count`` scenes into ``out/NNNN-<scenario>/``, on ``workers`` processes.
 
     Scene ``i`` has seed `scene_seed(seed, i)`, scenario ``scenarios[i % len(scenarios)]``
     (default: all of `SCENARIOS`) and length ``lengths_mm[i % len(lengths_mm)]`` (default: drawn
@@ -90,10 +90,24 @@ def generate_dataset(out: str | os.PathLike, count: int, seed: int, scenarios: S
     folders = []
     from tqdm import tqdm
 
+    jobs = [(scene_seed(seed, i), names[i % len(names)], lengths[i % len(lengths)], size, out / f"{i:04d}-{names[i % len(names)]}")
+            for i in range(count)]
     with tqdm(total=count, desc="synth", unit="scene", disable=not progress) as bar:
-        for i in range(count):
-            name = names[i % len(names)]
-            scene = generate_scene(scene_seed(seed, i), name, lengths[i % len(lengths)], size)
-            folders.append(write_scene(scene, out / f"{i:04d}-{name}"))
-            bar.update(1)
+        if workers <= 1 or count == 1:
+            for job in jobs:
+                folders.append(_render_and_write(*job))
+                bar.update(1)
+        else:
+            # Each scene depends only on its own seed: the bytes are the same on any number of workers.
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+                for folder in pool.map(_render_and_write, *zip(*jobs)):
+                    folders.append(folder)
+                    bar.update(1)
     return folders
+
+
+def _render_and_write(seed: int, scenario: str, length_mm: float | None, size: tuple[int, int], folder: Path) -> Path:
+    return write_scene(generate_scene(seed, scenario, length_mm, size), folder)

@@ -71,3 +71,14 @@ def test_bad_dataset_arguments(tmp_path):
     with pytest.raises(UsageError, match="at least 1"):
         generate_dataset(tmp_path, 0, 0, size=SMALL)
     assert not any(tmp_path.iterdir())
+
+
+def test_workers_give_the_same_bytes(tmp_path):
+    from suturekit.framework.synth import generate_dataset
+
+    one = generate_dataset(tmp_path / "one", 2, seed=3, scenarios=["light", "noise"], size=(320, 180))
+    two = generate_dataset(tmp_path / "two", 2, seed=3, scenarios=["light", "noise"], size=(320, 180), workers=2)
+    assert [p.name for p in one] == [p.name for p in two]
+    for a, b in zip(one, two):
+        for name in ("left.png", "right.png", "stereo.yml", "truth.json"):
+            assert (a / name).read_bytes() == (b / name).read_bytes()
