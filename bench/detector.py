@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from suturekit.framework.detection import evaluate_detector
 from suturekit.framework.io import load_image
 from suturekit.plugins.detectors.lstm import LSTMDetector, prepare_image
@@ -60,7 +59,7 @@ def main() -> None:
     for name, s in list(result["scenarios"].items()) + [("overall", result["overall"])]:
         print(f"{name:<16}{s['images']:>7}{100 * s['precision']:>10.2f}%{100 * s['recall']:>8.2f}%{100 * s['f1']:>8.2f}%"
               f"{s['median_tip_error_px']:>11.2f}{s['p95_tip_error_px']:>9.2f}")
-    first = sorted(Path(args.data).glob("*/left.png"))[0]
+    first = min(Path(args.data).glob("*/left.png"))
     session_s, detect_s = timing(detector, load_image(first), args.repeats)
     print(f"\ninference on {first} ({args.threads} thread(s)): onnxruntime {1000 * session_s:.1f} ms, "
           f"detect() {1000 * detect_s:.1f} ms per image (median of {args.repeats})")

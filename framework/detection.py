@@ -217,7 +217,8 @@ def evaluate_detector(
                 "tip": None if tip is None else tip[0].tolist(),
                 "chosen_error_px": float("inf") if tip is None else float(np.hypot(*(tip[0] - true_tip[0]))),
             })
-    threshold = float(getattr(detector.params, "threshold", 0.0))
+    threshold = getattr(detector, "threshold", None)
+    threshold = float(threshold if threshold is not None else getattr(detector.params, "threshold", None) or 0.0)
     scenarios = sorted({r["scenario"] for r in rows})
     summary = {name: _summarise([r for r in rows if r["scenario"] == name], iou, threshold) for name in scenarios}
     return {"scenarios": summary, "overall": _summarise(rows, iou, threshold), "threshold": threshold, "rows": rows}

@@ -9,10 +9,13 @@ Three layouts of a data folder are understood (checked in this order):
    Each box is the paper's label (Section V-A): a square around one thread tip, in the pixels of
    that image file as stored (x right, y down, pixel centres at integers); the tip is the box
    centre, so only the centre matters (32 px wide at 640x480 in the paper, 64x48 at 1280x960).
-   An image with ``"boxes": []`` shows no tip (a negative example).
+   An image with ``"boxes": []`` shows no tip (a negative example). An optional
+   ``"negatives": [[x, y], ...]`` lists hard negatives: points that look like a tip but are not
+   (the thread's other end, where it enters the tissue); training crops visit them often.
 2. **Scene folders** (the folder itself or its sub-folders hold ``truth.json``, as the synthetic
    generator writes them): both ``left.png`` and ``right.png`` are used, with
-   ``truth[view]["tip_px"]`` as the single tip of each.
+   ``truth[view]["tip_px"]`` as the single tip of each and ``truth[view]["end_px"]`` (the
+   thread's other end) as a hard negative.
 3. **One JSON per image**: ``img001.png`` beside ``img001.json`` holding
    ``{"boxes": [[x0, y0, x1, y1], ...]}``.
 """
@@ -25,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from suturekit.framework.errors import UsageError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
@@ -33,12 +35,14 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 @dataclass(frozen=True)
 class LabelledImage:
-    """One training image: its file, its tips (M, 2) in that file's pixels, and a group name
-    (the scene's scenario, or "labels")."""
+    """One training image: its file, its tips (M, 2) in that file's pixels, a group name (the
+    scene's scenario, or "labels"), and hard negatives (K, 2): points that look like a tip but
+    are not (where the thread enters the tissue), which training crops visit often."""
 
     path: Path
     tips: np.ndarray = field(repr=False)
     group: str = "labels"
+    negatives: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
 
 def _boxes_to_tips(boxes: Any, where: str) -> np.ndarray:
@@ -53,6 +57,16 @@ def _boxes_to_tips(boxes: Any, where: str) -> np.ndarray:
     if np.any(arr[:, 2] < arr[:, 0]) or np.any(arr[:, 3] < arr[:, 1]):
         raise UsageError(f"{where}: a box has x1 < x0 or y1 < y0 (expected [x0, y0, x1, y1])")
     return np.stack([(arr[:, 0] + arr[:, 2]) / 2, (arr[:, 1] + arr[:, 3]) / 2], axis=1)
+
+
+def _points(points: Any, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(points, np.float64).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise UsageError(f"{where}: expected a list of [x, y]") from None
+    if not np.all(np.isfinite(arr)):
+        raise UsageError(f"{where}: expected finite [x, y] points")
+    return arr
 
 
 def _read_json(path: Path) -> Any:
@@ -77,7 +91,8 @@ def read_label_list(path: Path) -> list[LabelledImage]:
         image = path.parent / str(entry["image"])
         if not image.is_file():
             raise UsageError(f"{where}: image {image} not found")
-        images.append(LabelledImage(image, _boxes_to_tips(entry["boxes"], where), str(entry.get("group", "labels"))))
+        negatives = _points(entry.get("negatives", []), f"{where}.negatives")
+        images.append(LabelledImage(image, _boxes_to_tips(entry["boxes"], where), str(entry.get("group", "labels")), negatives))
     return images
 
 
@@ -95,7 +110,9 @@ def read_scenes(scenes: list[Path]) -> list[LabelledImage]:
             image = scene / f"{view}.png"
             if not image.is_file():
                 raise UsageError(f"{image}: {view} image of the scene not found")
-            images.append(LabelledImage(image, tip, str(truth.get("scenario", "unknown"))))
+            end = truth[view].get("end_px")
+            negatives = _points([end] if end is not None else [], f"{scene / 'truth.json'}: {view}.end_px")
+            images.append(LabelledImage(image, tip, str(truth.get("scenario", "unknown")), negatives))
     return images
 
 

@@ -25,7 +25,6 @@ from typing import Any
 import cv2
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import UsageError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.imageops import to_gray
@@ -37,6 +36,7 @@ GRID_SHAPE = (INPUT_SIZE[1] // CELL_PX, INPUT_SIZE[0] // CELL_PX)  # (rows, cols
 MIN_STD = 0.02  # standardisation floor: a flat image is not blown up into noise
 BUNDLED_MODEL = Path(__file__).with_name("lstm.onnx")
 MODEL_FORMAT = "suturekit.lstm-tip/1"
+DEFAULT_THRESHOLD = 0.5
 
 
 # ------------------------------------------------------------------------------ pure functions
@@ -132,7 +132,10 @@ def suppress_nearby(candidates: np.ndarray, radius: float, limit: int | None = N
 # --------------------------------------------------------------------------------------- plugin
 class LSTMParams(DetectorParams):
     model: str | None = Field(None, description="path to the ONNX model; None: the bundled plugins/detectors/lstm.onnx")
-    threshold: float = Field(0.5, gt=0, lt=1, description="confidence that ends a cell's decoding; candidates below are dropped")
+    threshold: float | None = Field(
+        None, gt=0, lt=1,
+        description="confidence that ends a cell's decoding; candidates below are dropped (None: the model's own, chosen on held-out data when it was trained, else 0.5)",
+    )
     max_candidates: int = Field(5, ge=1, le=100, description="at most this many candidates, best first")
     nms_radius_px: float = Field(16.0, ge=0, description="candidates closer than this (at 640x480) merge into the best one")
     fallback: bool = Field(True, description="when nothing reaches the threshold, give the single most confident box anyway")
@@ -151,6 +154,7 @@ class LSTMDetector(Detector):
         self.model_path = path
         self.session, self.channels, self.metadata = load_session(path, self.params.threads)
         self.input_name = self.session.get_inputs()[0].name
+        self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(self.metadata)
 
     def predict(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480)."""
@@ -162,7 +166,7 @@ class LSTMDetector(Detector):
         image = np.asarray(image)
         size = (image.shape[1], image.shape[0])
         confidence, position = self.predict(image)
-        cand = decode_cells(confidence, position, p.threshold)
+        cand = decode_cells(confidence, position, self.threshold)
         if len(cand) == 0 and p.fallback:
             cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
         cand = suppress_nearby(cand, p.nms_radius_px, p.max_candidates)
@@ -189,7 +193,7 @@ def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, d
     options.log_severity_level = 3
     try:
         session = ort.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # onnxruntime raises its own exception types
+    except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own, undocumented types
         raise UsageError(f"{path}: not an ONNX model onnxruntime can load ({str(exc).splitlines()[0][:200]})") from None
     inputs, outputs = session.get_inputs(), session.get_outputs()
     shape = inputs[0].shape if len(inputs) == 1 else None
@@ -200,6 +204,15 @@ def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, d
         )
     metadata = dict(session.get_modelmeta().custom_metadata_map)
     return session, int(shape[1]), metadata
+
+
+def model_threshold(metadata: dict[str, str], default: float = DEFAULT_THRESHOLD) -> float:
+    """The confidence threshold a model file recommends (metadata ``threshold``), else ``default``."""
+    try:
+        value = float(metadata.get("threshold", default))
+    except ValueError:
+        return default
+    return value if 0.0 < value < 1.0 else default
 
 
 @hookimpl

@@ -12,6 +12,8 @@ graph (`suturekit.plugins.detectors.lstm`).
   cell's feature and the previous step's output (confidence and position), so a box already
   given is not given again (Section II-A). A step's output is a confidence logit and the tip's
   offset from the cell centre in cell units (32 px at 640x480).
+- Rezoom: each decoded position is refined from the stride-4 and stride-8 maps sampled around
+  it (`Rezoom`), as TensorBox (Stewart et al.'s released code) does.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def space_to_depth(x: torch.Tensor, block: int) -> torch.Tensor:
 class TipEncoder(nn.Module):
     """(B, C, 480, 640) standardised image → (B, features, 15, 20) cell features."""
 
-    def __init__(self, in_channels: int = 1, features: int = 96) -> None:
+    def __init__(self, in_channels: int = 3, features: int = 96) -> None:
         super().__init__()
         # Stride 4 at once: a learned 4x4 patch embedding (two strided 3x3 layers at full size
         # cost four times as much on a CPU and gain nothing for a thread a few pixels wide).
@@ -54,11 +56,53 @@ class TipEncoder(nn.Module):
             conv_block(features, features),
         )
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x8 = self.stride8(self.stem(image))
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Cell features and the fine maps (stride 4 and 8) the rezoom step samples."""
+        x4 = self.stem(image)
+        x8 = self.stride8(x4)
         x32 = self.stride32(self.stride16(x8))
         fine = space_to_depth(self.fine(x8), 4)
-        return self.fuse(torch.cat([x32, fine], dim=1))
+        return self.fuse(torch.cat([x32, fine], dim=1)), [x4, x8]
+
+
+class Rezoom(nn.Module):
+    """Refines each predicted tip from the fine feature maps around it (TensorBox's "rezoom",
+    the refinement stage of Stewart et al.'s released detector).
+
+    The stride-4 and stride-8 maps are sampled bilinearly on a ``grid`` x ``grid`` lattice
+    ``spacing_px`` apart (at 640x480) centred on the coarse position; an MLP turns the samples
+    and the coarse confidence logit into corrections of the logit and of the position (cell
+    units). A second, close look decides what a cell-level feature cannot: a thread's free end
+    from the end where it enters the tissue. The coarse outputs are not differentiated through.
+    """
+
+    def __init__(self, map_channels: tuple[int, ...] = (32, 32), reduced: int = 12, grid: int = 5, spacing_px: float = 3.0,
+                 hidden: int = 64) -> None:
+        super().__init__()
+        # 1x1 reductions first: the MLP runs for every step of every cell
+        self.reduce = nn.ModuleList(nn.Conv2d(c, reduced, 1) for c in map_channels)
+        channels = reduced * len(map_channels)
+        ticks = (torch.arange(grid, dtype=torch.float32) - (grid - 1) / 2) * spacing_px
+        gy, gx = torch.meshgrid(ticks, ticks, indexing="ij")
+        self.register_buffer("lattice", torch.stack([gx, gy], dim=-1).reshape(1, 1, grid * grid, 2))
+        self.mlp = nn.Sequential(nn.Linear(channels * grid * grid + 1, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 3))
+        with torch.no_grad():
+            self.mlp[-1].weight.zero_()
+            self.mlp[-1].bias.zero_()
+
+    def forward(self, maps: list[torch.Tensor], points_px: torch.Tensor, logits: torch.Tensor,
+                image_size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """maps: [(B, C_i, H_i, W_i)], points_px (B, P, 2) at the input's pixels and their
+        logits (B, P) → logit corrections (B, P) and position corrections (B, P, 2)."""
+        b, p = points_px.shape[:2]
+        samples = points_px.detach()[:, :, None, :] + self.lattice  # (B, P, S, 2)
+        scale = torch.tensor([2.0 / image_size[0], 2.0 / image_size[1]], dtype=samples.dtype)
+        grid = (samples + 0.5) * scale - 1.0  # align_corners=False: -1 and 1 are the image's outer edges
+        feats = torch.cat([nn.functional.grid_sample(reduce(m), grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+                           for reduce, m in zip(self.reduce, maps)], dim=1)  # (B, C, P, S)
+        feats = feats.permute(0, 2, 1, 3).reshape(b, p, -1)
+        out = self.mlp(torch.cat([feats, logits.detach()[:, :, None]], dim=2))
+        return out[:, :, 0], out[:, :, 1:] / CELL_PX
 
 
 class TipDecoder(nn.Module):
@@ -92,40 +136,41 @@ class TipDecoder(nn.Module):
 
 
 class TipNet(nn.Module):
-    """Encoder + decoder: (B, C, 480, 640) → logits (B, K, 15, 20), offsets (B, K, 15, 20, 2)."""
+    """Encoder + decoder + rezoom: (B, C, H, W) → refined logits (B, K, H/32, W/32), refined
+    offsets (B, K, H/32, W/32, 2), then the decoder's own (coarse) logits and offsets, offsets in
+    cell units from each cell's centre. The model's input is 640x480; training also uses crops."""
 
-    def __init__(self, in_channels: int = 1, features: int = 96, hidden: int = 64, steps: int = 3) -> None:
+    def __init__(self, in_channels: int = 3, features: int = 96, hidden: int = 64, steps: int = 3) -> None:
         super().__init__()
         self.config = {"in_channels": in_channels, "features": features, "hidden": hidden, "steps": steps}
         self.encoder = TipEncoder(in_channels, features)
         self.decoder = TipDecoder(features, hidden, steps)
+        self.rezoom = Rezoom((32, 32))
 
     @property
     def steps(self) -> int:
         return self.decoder.steps
 
-    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        feats = self.encoder(image)
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        feats, maps = self.encoder(image)
         b, f, rows, cols = feats.shape
         cells = feats.permute(0, 2, 3, 1).reshape(b * rows * cols, f)
-        logits, offsets = self.decoder(cells)
+        logits, coarse = self.decoder(cells)
         k = logits.shape[1]
         logits = logits.reshape(b, rows, cols, k).permute(0, 3, 1, 2)
-        offsets = offsets.reshape(b, rows, cols, k, 2).permute(0, 3, 1, 2, 4)
-        return logits, offsets
+        coarse = coarse.reshape(b, rows, cols, k, 2).permute(0, 3, 1, 2, 4)
+        centres = cell_centres((rows, cols))
+        points = ((coarse + centres) * CELL_PX - 0.5).reshape(b, k * rows * cols, 2)
+        dlogit, delta = self.rezoom(maps, points, logits.reshape(b, k * rows * cols), (image.shape[3], image.shape[2]))
+        refined = logits + dlogit.reshape(b, k, rows, cols)
+        return refined, coarse + delta.reshape(b, k, rows, cols, 2), logits, coarse
 
 
-def cell_centres() -> torch.Tensor:
-    """(15, 20, 2) the (x, y) of each cell's centre in cell units (col + 0.5, row + 0.5)."""
-    rows, cols = GRID_SHAPE
+def cell_centres(grid: tuple[int, int] = GRID_SHAPE) -> torch.Tensor:
+    """(rows, cols, 2) the (x, y) of each cell's centre in cell units (col + 0.5, row + 0.5)."""
+    rows, cols = grid
     y, x = torch.meshgrid(torch.arange(rows, dtype=torch.float32), torch.arange(cols, dtype=torch.float32), indexing="ij")
     return torch.stack([x, y], dim=-1) + 0.5
-
-
-def offsets_to_pixels(offsets: torch.Tensor) -> torch.Tensor:
-    """Offsets (..., 15, 20, 2) in cell units from each cell's centre → (x, y) at 640x480
-    (pixel centres at integers: a cell's centre sits at 32 * (col + 0.5) - 0.5)."""
-    return (offsets + cell_centres().to(offsets)) * CELL_PX - 0.5
 
 
 class ExportedTipNet(nn.Module):
@@ -137,6 +182,6 @@ class ExportedTipNet(nn.Module):
         self.register_buffer("centres", cell_centres())
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits, offsets = self.net(image)
+        logits, offsets, _, _ = self.net(image)
         return torch.sigmoid(logits), (offsets + self.centres) * CELL_PX - 0.5
 

@@ -20,12 +20,21 @@ import cv2
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
-
 from suturekit.framework.errors import UsageError
 from suturekit.framework.io import load_image
 
 from .labels import LabelledImage, find_labelled_images
-from .lstm import CELL_PX, GRID_SHAPE, INPUT_SIZE, MODEL_FORMAT, image_to_float, resize_to_input, standardize, to_input_pixels
+from .lstm import (
+    CELL_PX,
+    GRID_SHAPE,
+    INPUT_SIZE,
+    MIN_STD,
+    MODEL_FORMAT,
+    image_to_float,
+    resize_to_input,
+    standardize,
+    to_input_pixels,
+)
 from .model import ExportedTipNet, TipNet
 
 OPSET = 17
@@ -35,12 +44,13 @@ OPSET = 17
 @dataclass
 class TipImages:
     """Images resized to 640x480 as uint8 (N, 480, 640[, 3]), their tips at 640x480, the
-    original sizes and groups."""
+    original sizes, groups and hard negatives (see `LabelledImage`)."""
 
     images: np.ndarray
     tips: list[np.ndarray]
     sizes: list[tuple[int, int]]
     groups: list[str]
+    negatives: list[np.ndarray] | None = None  # hard negatives at 640x480
 
     def __len__(self) -> int:
         return len(self.images)
@@ -50,7 +60,7 @@ def load_tip_images(labelled: Sequence[LabelledImage], channels: int = 1, progre
     """Read, convert (grey or BGR) and resize every image once; tips go to 640x480 pixels."""
     shape = (len(labelled), INPUT_SIZE[1], INPUT_SIZE[0]) + ((3,) if channels == 3 else ())
     images = np.empty(shape, np.uint8)
-    tips, sizes = [], []
+    tips, sizes, negatives = [], [], []
     items: Any = labelled
     if progress:
         from tqdm import tqdm
@@ -62,23 +72,87 @@ def load_tip_images(labelled: Sequence[LabelledImage], channels: int = 1, progre
         small = resize_to_input(image_to_float(raw, channels))
         images[i] = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)
         tips.append(to_input_pixels(item.tips, size))
+        negatives.append(to_input_pixels(item.negatives, size))
         sizes.append(size)
-    return TipImages(images, tips, sizes, [item.group for item in labelled])
+    return TipImages(images, tips, sizes, [item.group for item in labelled], negatives)
 
 
-def augment(image: np.ndarray, tips: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A randomly perturbed copy of a 640x480 uint8 image and its tips (M, 2).
+@dataclass(frozen=True)
+class Photometry:
+    """One draw of the photometric augmentation (applied in this order)."""
+
+    gamma: float
+    contrast: float
+    brightness: float
+    gains: np.ndarray  # per channel
+    blur_sigma: float  # 0: none
+    noise_sigma: float  # 0: none
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, channels: int) -> Photometry:
+        return cls(
+            gamma=float(rng.uniform(0.6, 1.6)), contrast=float(rng.uniform(0.6, 1.4)), brightness=float(rng.uniform(-0.15, 0.15)),
+            gains=rng.uniform(0.8, 1.2, size=channels).astype(np.float32) if channels == 3 else np.ones(1, np.float32),
+            blur_sigma=float(rng.uniform(0.3, 0.7)) if rng.random() < 0.3 else 0.0,  # the entry's faint tail must survive
+            noise_sigma=float(rng.uniform(0.005, 0.04)) if rng.random() < 0.5 else 0.0,
+        )
+
+    def tone(self, x: np.ndarray, mean: float) -> np.ndarray:
+        """Gamma, contrast about ``mean`` (the whole image's, after gamma), brightness, gains."""
+        x = (x - np.float32(mean)) * np.float32(self.contrast) + np.float32(mean + self.brightness)
+        return x * self.gains if x.ndim == 3 else x
+
+    def apply(self, x: np.ndarray, mean: float, rng: np.random.Generator) -> np.ndarray:
+        x = self.tone(x, mean)
+        if self.blur_sigma > 0:
+            x = cv2.GaussianBlur(x, (0, 0), self.blur_sigma)
+        if self.noise_sigma > 0:
+            x = x + rng.standard_normal(x.shape, dtype=np.float32) * np.float32(self.noise_sigma)
+        return np.clip(x, 0, 1)
+
+
+def _gamma(image_u8: np.ndarray, gamma: float) -> np.ndarray:
+    lut = np.power(np.arange(256, dtype=np.float32) / 255.0, np.float32(gamma))
+    return lut[image_u8]
+
+
+def crop_window(tips: np.ndarray, crop: tuple[int, int], rng: np.random.Generator, tip_fraction: float,
+                negatives: np.ndarray | None = None, negative_fraction: float = 0.0) -> tuple[int, int]:
+    """The top-left corner of a ``crop`` (width, height) window in a 640x480 image: around a
+    random tip (at least 8 px inside) with probability ``tip_fraction``, around a random hard
+    negative with probability ``negative_fraction``, else anywhere."""
+    w, h = crop
+    max_x, max_y = INPUT_SIZE[0] - w, INPUT_SIZE[1] - h
+    draw = rng.random()
+    around = tips if draw < tip_fraction else negatives if draw < tip_fraction + negative_fraction else None
+    if around is not None and len(around):
+        x, y = around[rng.integers(len(around))]
+        lo_x, hi_x = max(0, int(np.ceil(x + 8 - w))), min(max_x, int(np.floor(x - 8)))
+        lo_y, hi_y = max(0, int(np.ceil(y + 8 - h))), min(max_y, int(np.floor(y - 8)))
+        if lo_x <= hi_x and lo_y <= hi_y:
+            return int(rng.integers(lo_x, hi_x + 1)), int(rng.integers(lo_y, hi_y + 1))
+    return int(rng.integers(0, max_x + 1)), int(rng.integers(0, max_y + 1))
+
+
+def augment(
+    image: np.ndarray, tips: np.ndarray, rng: np.random.Generator, crop: tuple[int, int] | None = None,
+    tip_fraction: float = 0.6, negatives: np.ndarray | None = None, negative_fraction: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """A randomly perturbed copy of a 640x480 uint8 image (or a ``crop`` (width, height) window
+    of it, see `crop_window`) and its tips (M, 2) in that copy's pixels.
 
     Geometry: flips, rotation up to 10 degrees, scale 0.85-1.15, shifts up to 32 px (borders
-    filled black, as rectified images are, or grey); tips that leave the image are dropped.
-    Photometry: gamma, contrast, brightness, per-channel gain, blur and Gaussian noise.
-    Returns float32 in [0, 1].
+    filled black, as rectified images are, or grey); tips that leave the copy are dropped.
+    Photometry (`Photometry`): gamma, contrast, brightness, per-channel gain, blur, noise.
+    Returns the copy as float32 in [0, 1], the tips, and the (mean, deviation) of the whole
+    augmented image for `standardize` (estimated on every 16th pixel when cropping, to save time).
     """
     h, w = image.shape[:2]
     tips = np.asarray(tips, np.float64).reshape(-1, 2)
-    if rng.random() < 0.85:
-        angle = rng.uniform(-10, 10)
-        scale = rng.uniform(0.85, 1.15)
+    affine = np.array([[1, 0, 0], [0, 1, 0]], np.float64)
+    warped = rng.random() < 0.85
+    if warped:
+        angle, scale = rng.uniform(-10, 10), rng.uniform(0.85, 1.15)
         centre = (w / 2 - 0.5 + rng.uniform(-32, 32), h / 2 - 0.5 + rng.uniform(-32, 32))
         affine = cv2.getRotationMatrix2D(centre, angle, scale)
         affine[:, 2] += np.array([w / 2 - 0.5, h / 2 - 0.5]) - np.array(centre)
@@ -86,22 +160,39 @@ def augment(image: np.ndarray, tips: np.ndarray, rng: np.random.Generator) -> tu
             affine = np.array([[-1, 0, w - 1], [0, 1, 0]], np.float64) @ np.vstack([affine, [0, 0, 1]])
         if rng.random() < 0.5:  # vertical flip
             affine = np.array([[1, 0, 0], [0, -1, h - 1]], np.float64) @ np.vstack([affine, [0, 0, 1]])
-        fill = 0.0 if rng.random() < 0.5 else float(np.median(image))
-        image = cv2.warpAffine(image, affine, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+    tips = tips @ affine[:, :2].T + affine[:, 2]
+    tips = tips[(tips[:, 0] >= 0) & (tips[:, 0] <= w - 1) & (tips[:, 1] >= 0) & (tips[:, 1] <= h - 1)]
+    negatives = np.asarray(negatives if negatives is not None else np.zeros((0, 2)), np.float64).reshape(-1, 2)
+    negatives = negatives @ affine[:, :2].T + affine[:, 2]
+    look = Photometry.draw(rng, image.shape[2] if image.ndim == 3 else 1)
+    fill = 0.0 if rng.random() < 0.5 else float(np.median(image[::8, ::8]))
+    out_w, out_h = crop if crop is not None else (w, h)
+    x0, y0 = crop_window(tips, crop, rng, tip_fraction, negatives, negative_fraction) if crop is not None else (0, 0)
+    if warped:
+        shifted = affine.copy()
+        shifted[:, 2] -= (x0, y0)
+        patch = cv2.warpAffine(image, shifted, (out_w, out_h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                                borderValue=(fill, fill, fill))
-        tips = tips @ affine[:, :2].T + affine[:, 2]
-        inside = (tips[:, 0] >= 0) & (tips[:, 0] <= w - 1) & (tips[:, 1] >= 0) & (tips[:, 1] <= h - 1)
-        tips = tips[inside]
-    x = image.astype(np.float32) / 255.0
-    x = np.power(x, np.float32(rng.uniform(0.6, 1.6)))
-    x = (x - x.mean()) * np.float32(rng.uniform(0.6, 1.4)) + x.mean() + np.float32(rng.uniform(-0.15, 0.15))
-    if x.ndim == 3:
-        x = x * rng.uniform(0.8, 1.2, size=3).astype(np.float32)
-    if rng.random() < 0.3:
-        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.3, 1.2))
-    if rng.random() < 0.5:
-        x = x + rng.normal(0, rng.uniform(0.005, 0.04), size=x.shape).astype(np.float32)
-    return np.clip(x, 0, 1), tips
+    else:
+        patch = image[y0: y0 + out_h, x0: x0 + out_w]
+    tips = tips - (x0, y0)
+    tips = tips[(tips[:, 0] >= 0) & (tips[:, 0] <= out_w - 1) & (tips[:, 1] >= 0) & (tips[:, 1] <= out_h - 1)]
+    if crop is None:
+        toned = _gamma(patch, look.gamma)
+        x = look.apply(toned, float(toned.mean()), rng)
+        return x, tips, (float(x.mean()), float(x.std()))
+    # The whole image's statistics from every 16th pixel (warped alike: black borders count).
+    small = np.ascontiguousarray(image[1::4, 1::4])
+    if warped:
+        quarter = affine.copy()
+        quarter[:, 2] = (affine[:, :2] @ np.ones(2) + affine[:, 2] - 1) / 4
+        small = cv2.warpAffine(small, quarter, (small.shape[1], small.shape[0]), flags=cv2.INTER_NEAREST,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=(fill, fill, fill))
+    small = _gamma(small, look.gamma)
+    mean = float(small.mean())
+    small = np.clip(look.tone(small, mean), 0, 1)
+    x = look.apply(_gamma(patch, look.gamma), mean, rng)
+    return x, tips, (float(small.mean()), float(np.sqrt(small.var() + look.noise_sigma ** 2)))
 
 
 # ------------------------------------------------------------------------------ Hungarian loss
@@ -111,14 +202,16 @@ class LossWeights:
     Chebyshev distance from a cell's centre) a tip may lie to be a cell's ground truth."""
 
     position: float = 1.0
+    coarse: float = 0.5  # weight of the same terms on the decoder's own outputs, before rezoom
     ordering: float = 0.1
     assign_margin: float = 0.75
 
 
-def cell_truths(tips: np.ndarray, margin: float) -> dict[tuple[int, int], np.ndarray]:
+def cell_truths(tips: np.ndarray, margin: float, grid: tuple[int, int] = GRID_SHAPE) -> dict[tuple[int, int], np.ndarray]:
     """For one image: {(row, col): (G, 2) offsets of the tips near that cell from its centre,
-    in cell units} for every cell with a tip within ``margin`` cells (Chebyshev)."""
-    rows, cols = GRID_SHAPE
+    in cell units} for every cell of the ``grid`` (rows, cols) with a tip within ``margin``
+    cells (Chebyshev)."""
+    rows, cols = grid
     out: dict[tuple[int, int], list[np.ndarray]] = {}
     for tip in np.asarray(tips, np.float64).reshape(-1, 2):
         u = (tip + 0.5) / CELL_PX  # in cell units, cell c spans [c, c + 1)
@@ -152,7 +245,8 @@ def match_cell(truth: np.ndarray, predicted: np.ndarray) -> list[tuple[int, int]
 
 
 def hungarian_loss(
-    logits: torch.Tensor, offsets: torch.Tensor, tips: Sequence[np.ndarray], weights: LossWeights = LossWeights()
+    logits: torch.Tensor, offsets: torch.Tensor, tips: Sequence[np.ndarray], weights: LossWeights = LossWeights(),
+    coarse: torch.Tensor | None = None, coarse_logits: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The Hungarian loss (eq. 1) of a batch, averaged over images.
 
@@ -165,14 +259,17 @@ def hungarian_loss(
     with l_c the binary cross-entropy of every prediction's confidence against y_j (1 where
     matched, else 0 - cells without a tip teach "no box"). Δ of eq. 1 is the matching cost; it is
     constant in the weights (no gradient), so its trainable counterpart here is the last term,
-    which asks the confidences along a cell's sequence to fall.
+    which asks the confidences along a cell's sequence to fall. With ``coarse`` (the positions
+    before the rezoom step) and ``coarse_logits`` (the LSTM's own confidences), their L1 and
+    cross-entropy terms are added with weight ``weights.coarse``.
     """
     batch, steps = logits.shape[:2]
+    grid = tuple(logits.shape[2:])
     detached = offsets.detach().cpu().numpy()
     matched: list[tuple[int, int, int, int]] = []  # (image, step, row, col)
     targets: list[np.ndarray] = []
     for b, image_tips in enumerate(tips):
-        for (r, c), truth in cell_truths(image_tips, weights.assign_margin).items():
+        for (r, c), truth in cell_truths(image_tips, weights.assign_margin, grid).items():
             for g, k in match_cell(truth, detached[b, :, r, c]):
                 matched.append((b, k, r, c))
                 targets.append(truth[g])
@@ -181,16 +278,23 @@ def hungarian_loss(
     if index is not None:
         labels[index] = 1.0
     confidence_loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels, reduction="sum")
+    coarse_confidence_loss = (torch.nn.functional.binary_cross_entropy_with_logits(coarse_logits, labels, reduction="sum")
+                              if coarse_logits is not None else logits.sum() * 0.0)
+    coarse_loss = offsets.sum() * 0.0
     if index is not None:
-        predicted = offsets[index]
-        position_loss = (predicted - torch.as_tensor(np.array(targets), dtype=offsets.dtype)).abs().sum()
+        target = torch.as_tensor(np.array(targets), dtype=offsets.dtype)
+        position_loss = (offsets[index] - target).abs().sum()
+        if coarse is not None:
+            coarse_loss = (coarse[index] - target).abs().sum()
     else:
         position_loss = offsets.sum() * 0.0
     probability = torch.sigmoid(logits)
     ordering_loss = torch.relu(probability[:, 1:] - probability[:, :-1]).sum() if steps > 1 else logits.sum() * 0.0
-    total = (weights.position * position_loss + confidence_loss + weights.ordering * ordering_loss) / batch
+    total = (weights.position * (position_loss + weights.coarse * coarse_loss) + confidence_loss
+             + weights.coarse * coarse_confidence_loss + weights.ordering * ordering_loss) / batch
     parts = {
         "position": position_loss.item() / batch,
+        "coarse": coarse_loss.item() / batch,
         "confidence": confidence_loss.item() / batch,
         "ordering": ordering_loss.item() / batch,
         "matched": len(targets) / batch,
@@ -213,6 +317,10 @@ class TrainConfig:
     features: int = 96
     hidden: int = 64
     steps: int = 3
+    crop: tuple[int, int] | None = (256, 192)  # train on crops this big (multiples of 32) ...
+    full_epochs: int = 2  # ... except in the last epochs, on whole images
+    tip_crop_fraction: float = 0.5  # share of crops placed to contain a tip
+    negative_crop_fraction: float = 0.3  # share placed to contain a hard negative (the thread's entry)
     weights: LossWeights = field(default_factory=LossWeights)
 
     def to_dict(self) -> dict[str, Any]:
@@ -222,6 +330,8 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         data = dict(data)
         data["weights"] = LossWeights(**data.get("weights", {}))
+        if data.get("crop") is not None:
+            data["crop"] = tuple(data["crop"])
         return cls(**data)
 
 
@@ -237,14 +347,23 @@ def learning_rate(config: TrainConfig, step: int, total: int) -> float:
     return config.lr * warm * (config.min_lr_fraction + (1 - config.min_lr_fraction) * 0.5 * (1 + math.cos(math.pi * t)))
 
 
-def make_batch(data: TipImages, indices: Sequence[int], seed: int, epoch: int, augmented: bool = True) -> tuple[torch.Tensor, list[np.ndarray]]:
+def make_batch(data: TipImages, indices: Sequence[int], seed: int, epoch: int, augmented: bool = True,
+               crop: tuple[int, int] | None = None, tip_fraction: float = 0.6,
+               negative_fraction: float = 0.0) -> tuple[torch.Tensor, list[np.ndarray]]:
+    """Standardised images (B, C, H, W) and their tips, augmented (`augment`) and cut to
+    ``crop`` windows when asked. Image i of epoch e draws from ``default_rng([seed, e, i])``."""
     images, tips = [], []
     for i in indices:
         if augmented:
-            x, t = augment(data.images[i], data.tips[i], np.random.default_rng([seed, epoch, int(i)]))
+            negatives = data.negatives[i] if data.negatives is not None else None
+            x, t, (mean, std) = augment(data.images[i], data.tips[i], np.random.default_rng([seed, epoch, int(i)]), crop,
+                                        tip_fraction, negatives, negative_fraction)
+            x = (x - np.float32(mean)) / np.float32(max(std, MIN_STD))
+            x = x[:, :, None] if x.ndim == 2 else x
+            images.append(np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32))
         else:
-            x, t = data.images[i].astype(np.float32) / 255.0, data.tips[i]
-        images.append(standardize(x))
+            images.append(standardize(data.images[i].astype(np.float32) / 255.0))
+            t = data.tips[i]
         tips.append(t)
     return torch.from_numpy(np.stack(images)), tips
 
@@ -273,7 +392,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise UsageError(f"{path}: checkpoint not found")
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for a bad file
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
         raise UsageError(f"{path}: not a checkpoint torch can read ({str(exc).splitlines()[0][:200]})") from None
     if not isinstance(state, dict) or state.get("format") != "suturekit.lstm-checkpoint/1":
         raise UsageError(f"{path}: not a suturekit LSTM tip-detector checkpoint")
@@ -319,7 +438,7 @@ def train(
         net.train()
         order = np.random.default_rng([config.seed, epoch]).permutation(len(data))
         batches = [order[i: i + config.batch_size] for i in range(0, len(order), config.batch_size)]
-        sums = {"loss": 0.0, "position": 0.0, "confidence": 0.0, "ordering": 0.0}
+        sums = {"loss": 0.0, "position": 0.0, "coarse": 0.0, "confidence": 0.0, "ordering": 0.0}
         t0 = time.perf_counter()
         bar: Any = batches
         if progress:
@@ -330,15 +449,17 @@ def train(
             step = epoch * per_epoch + b
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate(config, step, total)
-            images, tips = make_batch(data, indices, config.seed, epoch)
-            logits, offsets = net(images)
-            loss, parts = hungarian_loss(logits, offsets, tips, config.weights)
+            cropped = config.crop is not None and epoch < config.epochs - config.full_epochs
+            images, tips = make_batch(data, indices, config.seed, epoch, crop=config.crop if cropped else None,
+                                      tip_fraction=config.tip_crop_fraction, negative_fraction=config.negative_crop_fraction)
+            logits, offsets, coarse_logits, coarse = net(images)
+            loss, parts = hungarian_loss(logits, offsets, tips, config.weights, coarse, coarse_logits)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
             optimizer.step()
             sums["loss"] += loss.item()
-            for key in ("position", "confidence", "ordering"):
+            for key in ("position", "coarse", "confidence", "ordering"):
                 sums[key] += parts[key]
             if progress:
                 bar.set_postfix(loss=f"{sums['loss'] / (b + 1):.3f}", pos=f"{sums['position'] / (b + 1):.3f}")
@@ -392,24 +513,32 @@ def predict_batch(net: TipNet, images: torch.Tensor) -> tuple[np.ndarray, np.nda
     return confidence.numpy(), position.numpy()
 
 
-def score_images(net: TipNet, data: TipImages, threshold: float = 0.5, nms_radius_px: float = 16.0, batch_size: int = 16) -> dict[str, Any]:
-    """Detection scores (`suturekit.framework.detection.detection_scores`) of the torch model on
-    unaugmented images, in their original pixels, per group and overall."""
-    from suturekit.framework.detection import detection_scores
-
-    from .lstm import decode_cells, from_input_pixels, suppress_nearby
-
+def predict_images(net: TipNet, data: TipImages, batch_size: int = 16) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The raw outputs (confidence, position) of the torch model on every unaugmented image."""
     net.eval()
-    predictions, truths = [], []
+    raw = []
     for start in range(0, len(data), batch_size):
         indices = range(start, min(len(data), start + batch_size))
         images, _ = make_batch(data, indices, 0, 0, augmented=False)
         confidence, position = predict_batch(net, images)
-        for j, i in enumerate(indices):
-            cand = suppress_nearby(decode_cells(confidence[j], position[j], threshold), nms_radius_px)
-            cand[:, :2] = from_input_pixels(cand[:, :2], data.sizes[i])
-            predictions.append(cand)
-            truths.append(from_input_pixels(data.tips[i], data.sizes[i]))
+        raw += list(zip(confidence, position))
+    return raw
+
+
+def score_predictions(raw: list[tuple[np.ndarray, np.ndarray]], data: TipImages, threshold: float = 0.5,
+                      nms_radius_px: float = 16.0) -> dict[str, Any]:
+    """Detection scores (`suturekit.framework.detection.detection_scores`) of raw outputs,
+    decoded as the plugin does, in the images' original pixels, per group and overall."""
+    from suturekit.framework.detection import detection_scores
+
+    from .lstm import decode_cells, from_input_pixels, suppress_nearby
+
+    predictions, truths = [], []
+    for (confidence, position), tips, size in zip(raw, data.tips, data.sizes):
+        cand = suppress_nearby(decode_cells(confidence, position, threshold), nms_radius_px)
+        cand[:, :2] = from_input_pixels(cand[:, :2], size)
+        predictions.append(cand)
+        truths.append(from_input_pixels(tips, size))
     out: dict[str, Any] = {}
     for group in sorted(set(data.groups)) + ["overall"]:
         idx = [i for i, g in enumerate(data.groups) if g == group or group == "overall"]
@@ -417,6 +546,24 @@ def score_images(net: TipNet, data: TipImages, threshold: float = 0.5, nms_radiu
         scores.pop("tip_errors_px")
         out[group] = scores
     return out
+
+
+def score_images(net: TipNet, data: TipImages, threshold: float = 0.5, nms_radius_px: float = 16.0) -> dict[str, Any]:
+    """`score_predictions` of the torch model on ``data``."""
+    return score_predictions(predict_images(net, data), data, threshold, nms_radius_px)
+
+
+def choose_threshold(raw: list[tuple[np.ndarray, np.ndarray]], data: TipImages,
+                     candidates: Sequence[float] = tuple(np.round(np.arange(0.3, 0.951, 0.05), 2))) -> tuple[float, dict[str, Any]]:
+    """The confidence threshold with the best overall F1 on ``data`` (ties: the one nearest 0.5)."""
+    best = None
+    for threshold in candidates:
+        scores = score_predictions(raw, data, float(threshold))
+        key = (round(scores["overall"]["f1"], 6), -abs(float(threshold) - 0.5))
+        if best is None or key > best[0]:
+            best = (key, float(threshold), scores)
+    assert best is not None
+    return best[1], best[2]
 
 
 def train_from_folder(
@@ -454,7 +601,13 @@ def train_from_folder(
     t0 = time.perf_counter()
     net, result = train(data, config, checkpoint=checkpoint, resume=Path(resume) if resume else None, progress=progress, on_epoch=on_epoch)
     seconds = time.perf_counter() - t0
-    export_onnx(net, out, {"seed": config.seed, "epochs": config.epochs, "images": len(data), "train_seconds": f"{seconds:.0f}"})
+    metadata: dict[str, Any] = {"seed": config.seed, "epochs": config.epochs, "images": len(data), "train_seconds": f"{seconds:.0f}"}
+    if val is not None:
+        threshold, scores = choose_threshold(predict_images(net, val), val)
+        metadata.update(threshold=threshold, val_f1=f"{scores['overall']['f1']:.4f}")
+        result.update(threshold=threshold, val=scores)
+        log(f"threshold {threshold:.2f} (best F1 on --val: {100 * scores['overall']['f1']:.2f} %)")
+    export_onnx(net, out, metadata)
     result.update(out=str(out), checkpoint=str(checkpoint), seconds=seconds, images=len(data))
     log(f"model {out} ({out.stat().st_size / 1e6:.2f} MB) after {seconds / 60:.1f} min; checkpoint {checkpoint}")
     return result

@@ -3,8 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from suturekit.framework.detection import box_iou, detection_scores, evaluate_detector, match_tips, tip_box
+from suturekit.framework.detection import (
+    box_iou,
+    detection_scores,
+    evaluate_detector,
+    match_tips,
+    tip_box,
+)
 from suturekit.framework.plugin import Detector, DetectorParams
 
 

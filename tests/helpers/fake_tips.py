@@ -12,7 +12,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from suturekit.framework.calibration import Calibration, save_calibration
 
 SCENARIOS = ("light", "dark", "noise", "tissue")
@@ -66,11 +65,11 @@ def fake_tip_image(rng: np.random.Generator, size: tuple[int, int] = (640, 480),
     background = _background(rng, (h, w + 2 * pad), scenario)
     curve = _curve(rng, size)
     scale = w / 640.0
-    thickness = max(1, int(round(rng.uniform(1.5, 3.0) * scale)))
+    thickness = max(1, round(rng.uniform(1.5, 3.0) * scale))
     value = 0.9 if scenario == "dark" else rng.uniform(0.05, 0.25)
     views = []
     for shift in (0.0, -disparity):
-        canvas = background[:, pad - int(round(shift)): pad - int(round(shift)) + w].copy()
+        canvas = background[:, pad - round(shift): pad - round(shift) + w].copy()
         layer = np.zeros((h * 4, w * 4), np.uint8)
         pts = np.round((curve + [shift, 0]) * 4 + 1.5).astype(np.int32)  # 4x supersampled, pixel-centre aligned
         cv2.polylines(layer, [pts], False, 255, thickness=thickness * 4, lineType=cv2.LINE_AA)

@@ -5,15 +5,21 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from typing import ClassVar
 
 import numpy as np
 import pytest
-
 from suturekit.framework.errors import UsageError
 from suturekit.framework.plugin import StageContext
 from suturekit.plugins.detectors import lstm
 from suturekit.plugins.detectors.lstm import (
-    BUNDLED_MODEL, LSTMDetector, decode_cells, from_input_pixels, prepare_image, suppress_nearby, to_input_pixels,
+    BUNDLED_MODEL,
+    LSTMDetector,
+    decode_cells,
+    from_input_pixels,
+    prepare_image,
+    suppress_nearby,
+    to_input_pixels,
 )
 
 
@@ -134,7 +140,7 @@ def test_candidates_are_in_the_given_image_pixels(synth_scenes, detector):
 class _Scripted(LSTMDetector):
     """The bundled model's session, but the raw outputs scripted per view."""
 
-    script: dict = {}
+    script: ClassVar[dict] = {}
 
     def predict(self, image):
         return self.script[self._view]
@@ -185,7 +191,6 @@ def test_fallback_and_threshold():
 
 def test_plugin_runs_without_torch(tmp_path):
     import cv2
-
     from helpers.fake_tips import fake_tip_image
 
     left, _, _ = fake_tip_image(np.random.default_rng(0), (1280, 720), "light")
@@ -197,7 +202,7 @@ def test_plugin_runs_without_torch(tmp_path):
         f"cand = det.detect(cv2.imread({str(tmp_path / 'img.png')!r}))\n"
         "print(json.dumps({'torch': 'torch' in sys.modules, 'n': len(cand)}))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result == {"torch": False, "n": result["n"]} and result["n"] >= 1

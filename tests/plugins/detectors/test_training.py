@@ -9,11 +9,11 @@ import pytest
 
 torch = pytest.importorskip("torch")  # the [train] extra; installed in dev and CI
 
-from suturekit.framework.errors import UsageError  # noqa: E402
-from suturekit.plugins.detectors import training  # noqa: E402
-from suturekit.plugins.detectors.labels import find_labelled_images  # noqa: E402
-from suturekit.plugins.detectors.lstm import load_session  # noqa: E402
-from suturekit.plugins.detectors.model import TipNet  # noqa: E402
+from suturekit.framework.errors import UsageError
+from suturekit.plugins.detectors import training
+from suturekit.plugins.detectors.labels import find_labelled_images
+from suturekit.plugins.detectors.lstm import load_session
+from suturekit.plugins.detectors.model import TipNet
 
 
 @pytest.fixture(autouse=True)
@@ -80,13 +80,14 @@ def test_hungarian_loss_labels_the_matched_step_only():
 def test_a_few_steps_lower_the_loss(tiny_images):
     net = training.build_model(training.TrainConfig(seed=0))
     optimizer = torch.optim.RMSprop(net.parameters(), lr=1e-3, eps=1e-6)
-    images, tips = training.make_batch(tiny_images, range(6), seed=0, epoch=0, augmented=False)
+    images, tips = training.make_batch(tiny_images, range(6), seed=0, epoch=0, crop=(256, 192), tip_fraction=1.0)
+    assert all(len(t) == 1 for t in tips)
     losses = []
     for step in range(12):
         for group in optimizer.param_groups:
             group["lr"] = 1e-3 * min(1.0, (step + 1) / 4)
-        logits, offsets = net(images)
-        loss, _ = training.hungarian_loss(logits, offsets, tips)
+        logits, offsets, coarse_logits, coarse = net(images)
+        loss, _ = training.hungarian_loss(logits, offsets, tips, coarse=coarse, coarse_logits=coarse_logits)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -95,7 +96,7 @@ def test_a_few_steps_lower_the_loss(tiny_images):
 
 
 def _tiny_config(**kw):
-    return training.TrainConfig(epochs=2, batch_size=3, warmup_steps=2, **kw)
+    return training.TrainConfig(epochs=2, full_epochs=1, batch_size=3, warmup_steps=2, **kw)
 
 
 def _weights(net):
@@ -149,18 +150,47 @@ def test_onnx_matches_torch(tmp_path):
     assert max(op.version for op in onnx.load(str(path)).opset_import if op.domain in ("", "ai.onnx")) >= 17
 
 
+def test_crops_visit_tips_and_hard_negatives():
+    tips, negatives = np.array([[100.0, 100.0]]), np.array([[500.0, 400.0]])
+    counts = {"tip": 0, "negative": 0}
+    for seed in range(1000):
+        x0, y0 = training.crop_window(tips, (256, 192), np.random.default_rng(seed), 0.5, negatives, 0.3)
+        assert 0 <= x0 <= 640 - 256 and 0 <= y0 <= 480 - 192
+        counts["tip"] += x0 + 8 <= 100 <= x0 + 248 and y0 + 8 <= 100 <= y0 + 184
+        counts["negative"] += x0 + 8 <= 500 <= x0 + 248 and y0 + 8 <= 400 <= y0 + 184
+    # 50 % placed on the tip, 30 % on the negative, 20 % anywhere (which sometimes holds either)
+    assert 0.46 * 1000 <= counts["tip"] <= 0.60 * 1000
+    assert 0.26 * 1000 <= counts["negative"] <= 0.40 * 1000
+
+
 def test_augment_moves_tips_with_the_image():
     from helpers.fake_tips import fake_tip_image
 
     left, _, tip = fake_tip_image(np.random.default_rng(4), (640, 480), "light")
-    for seed in range(6):
-        image, tips = training.augment(left, tip[None], np.random.default_rng(seed))
-        assert image.dtype == np.float32 and image.shape == (480, 640, 3)
-        assert 0.0 <= image.min() and image.max() <= 1.0
-        if len(tips):  # the thread's dark pixels are still there, at the moved tip
-            x, y = np.round(tips[0]).astype(int)
-            patch = image[max(0, y - 3): y + 4, max(0, x - 3): x + 4].mean(axis=2)
-            assert patch.min() < np.median(image) - 0.1
+    kept = 0
+    for seed in range(8):
+        for crop in (None, (256, 192)):
+            image, tips, (_, std) = training.augment(left, tip[None], np.random.default_rng(seed), crop)
+            assert image.dtype == np.float32 and image.shape == ((480, 640, 3) if crop is None else (192, 256, 3))
+            assert 0.0 <= image.min() and image.max() <= 1.0 and std > 0
+            if len(tips):  # the thread's dark pixels are still there, at the moved tip
+                kept += 1
+                x, y = np.round(tips[0]).astype(int)
+                patch = image[max(0, y - 3): y + 4, max(0, x - 3): x + 4].mean(axis=2)
+                assert patch.min() < np.median(image) - 0.1
+    assert kept >= 8
+
+
+def test_cropped_statistics_estimate_the_whole_image():
+    from helpers.fake_tips import fake_tip_image
+
+    left, _, tip = fake_tip_image(np.random.default_rng(5), (640, 480), "tissue")
+    for seed in range(5):
+        # the same draws with and without a crop: the crop's estimate of the whole image's
+        # mean and deviation is close to the whole augmented image's own
+        _, _, (mean, std) = training.augment(left, tip[None], np.random.default_rng(seed), (256, 192))
+        _, _, (full_mean, full_std) = training.augment(left, tip[None], np.random.default_rng(seed), None)
+        assert mean == pytest.approx(full_mean, abs=0.01) and std == pytest.approx(full_std, rel=0.1)
 
 
 # -------------------------------------------------------------------------------------- labels
@@ -169,11 +199,13 @@ def test_labels_json_boxes_become_tips(tmp_path):
 
     cv2.imwrite(str(tmp_path / "a.png"), np.zeros((48, 64, 3), np.uint8))
     cv2.imwrite(str(tmp_path / "b.png"), np.zeros((48, 64, 3), np.uint8))
-    labels = [{"image": "a.png", "boxes": [[10, 20, 42, 52], [0, 0, 2, 4]]}, {"image": "b.png", "boxes": []}]
+    labels = [{"image": "a.png", "boxes": [[10, 20, 42, 52], [0, 0, 2, 4]]},
+              {"image": "b.png", "boxes": [], "negatives": [[5, 6]]}]
     (tmp_path / "labels.json").write_text(json.dumps(labels))
     found = find_labelled_images(tmp_path)
     assert [p.path.name for p in found] == ["a.png", "b.png"]
     assert np.allclose(found[0].tips, [[26, 36], [1, 2]]) and found[1].tips.shape == (0, 2)
+    assert found[0].negatives.shape == (0, 2) and np.allclose(found[1].negatives, [[5, 6]])
 
 
 @pytest.mark.parametrize("labels, message", [
@@ -194,7 +226,6 @@ def test_bad_labels_are_one_line_usage_errors(tmp_path, labels, message):
 
 def test_per_image_json_and_scene_folders(tmp_path):
     import cv2
-
     from helpers.fake_tips import write_fake_scenes
 
     cv2.imwrite(str(tmp_path / "x.png"), np.zeros((8, 8), np.uint8))
