@@ -26,6 +26,7 @@ log = logging.getLogger(__name__)
 #: Modules of the plugins that ship with suturekit, registered through `hookspecs`.
 BUILTIN_PLUGINS: tuple[str, ...] = (
     "suturekit.plugins.detectors.manual",
+    "suturekit.plugins.detectors.lstm",
     "suturekit.plugins.filters.frangi",
     "suturekit.plugins.filters.sato",
     "suturekit.plugins.solvers.fmm",
