@@ -118,7 +118,9 @@ def test_missing_required_kind_and_unwired_input(fake_plugins):
     data = _data()
     del data["stages"]["detect"]
     errs = _errors(data, fake_plugins)
-    assert "[stages] no detector stage: the result needs exactly one (detectors: fixed-tip, manual)" in errs
+    detectors = ", ".join(fake_plugins.names("detector"))
+    assert "fixed-tip" in detectors and "manual" in detectors
+    assert f"[stages] no detector stage: the result needs exactly one (detectors: {detectors})" in errs
     assert any(e.startswith("[stages.arrival.inputs.source] not wired and the pipeline has no detector stage") for e in errs)
 
 
