@@ -20,6 +20,7 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
+from .reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 VIEWS = ("left", "right")
 CENTERLINE_SAMPLES = 10
@@ -57,9 +58,6 @@ def point_to_polyline_distances(points: np.ndarray, polyline: np.ndarray) -> np.
     return out
 
 
-def polyline_length(points: np.ndarray) -> float:
-    points = np.asarray(points, np.float64)
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
 
 
 def _failed(truth: Mapping) -> dict:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .surface import Heightfield
+from ..reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 DENSE_STEP_MM = 0.1  # spacing of the dense centreline the renderer resamples
 TRUTH_STEP_MM = 0.25  # spacing of truth.json's points_mm
@@ -33,8 +34,6 @@ class ThreadPath:
     radius: float
 
 
-def polyline_length(points: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
 def _cumulative_arc(points: np.ndarray) -> np.ndarray:

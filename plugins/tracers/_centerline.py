@@ -13,14 +13,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from scipy import ndimage
+from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 
-def polyline_length(points: np.ndarray) -> float:
-    """Total length of a polyline."""
-    points = np.asarray(points, dtype=np.float64)
-    if len(points) < 2:
-        return 0.0
-    return float(np.hypot(*np.diff(points, axis=0).T).sum())
 
 
 def _arc_length(points: np.ndarray) -> np.ndarray:
