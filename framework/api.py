@@ -19,7 +19,7 @@ from .io import load_stereo, write_json_atomic
 from .pipeline import Pipeline, apply_overrides, read_toml, resolve_pipeline_path, validate_pipeline
 from .recording import RunRecording, default_blueprint
 from .registry import Registry
-from .runner import RunOutput, Runner
+from .runner import Runner, RunOutput
 
 
 def sample_pair() -> dict[str, Path]:

@@ -26,12 +26,12 @@ import hashlib
 import json
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import tomllib
 from pydantic import Field, ValidationError, field_validator
 
 from .errors import ConfigError, UsageError

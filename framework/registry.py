@@ -9,11 +9,11 @@ from __future__ import annotations
 import importlib
 import logging
 import re
+import types
 from collections.abc import Iterable
-from importlib.metadata import entry_points as _entry_points
 from dataclasses import dataclass, field
 from functools import lru_cache
-import types
+from importlib.metadata import entry_points as _entry_points
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import pluggy

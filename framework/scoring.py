@@ -20,7 +20,8 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from .reconstruct import polyline_length  # noqa: F401 - part of this module's surface
+
+from .reconstruct import polyline_length
 
 VIEWS = ("left", "right")
 CENTERLINE_SAMPLES = 10

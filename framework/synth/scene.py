@@ -20,7 +20,13 @@ from ..calibration import Calibration
 from ..errors import UsageError
 from . import textures
 from .render import Lights, SceneGeometry, render_view
-from .rig import MM_PER_PX_RANGE, REFERENCE_WIDTH_PX, StereoRig, choose_focal_and_distance, sample_rig
+from .rig import (
+    MM_PER_PX_RANGE,
+    REFERENCE_WIDTH_PX,
+    StereoRig,
+    choose_focal_and_distance,
+    sample_rig,
+)
 from .scenarios import PLAIN, SCENARIOS, STYLES, THREAD_COLOURS, Look, Style, draw_look
 from .sensor import develop, median_luminance
 from .surface import Heightfield, grid_over, sample_heightfield

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..reconstruct import polyline_length
 from .surface import Heightfield
-from ..reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 DENSE_STEP_MM = 0.1  # spacing of the dense centreline the renderer resamples
 TRUTH_STEP_MM = 0.25  # spacing of truth.json's points_mm

@@ -16,8 +16,6 @@ from scipy import ndimage
 from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 
-
-
 def _arc_length(points: np.ndarray) -> np.ndarray:
     seg = np.hypot(*np.diff(points, axis=0).T) if len(points) > 1 else np.zeros(0)
     return np.concatenate([[0.0], np.cumsum(seg)])
