@@ -30,6 +30,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=8, metavar="B", help="images per step (default: 8)")
     p.add_argument("--lr", type=float, default=1e-3, metavar="LR", help="RMSprop learning rate (default: 1e-3, the paper's)")
     p.add_argument("--grey", action="store_true", help="train on grey images instead of BGR colour")
+    p.add_argument("--no-rectified", action="store_true",
+                   help="use scene views only as stored (by default each view is also used rectified, as a pipeline's detector sees it)")
     p.add_argument("--val", metavar="DIR", help="held-out scenes or labelled images scored after each epoch")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads (default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -62,6 +64,6 @@ def main(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr, channels=1 if args.grey else 3)
     train_from_folder(
         args.data, out, config, resume=args.resume, checkpoint=args.checkpoint, val_dir=args.val,
-        threads=args.threads, progress=not args.no_progress,
+        threads=args.threads, rectified=not args.no_rectified, progress=not args.no_progress,
     )
     return 0

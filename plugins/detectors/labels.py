@@ -15,7 +15,8 @@ Three layouts of a data folder are understood (checked in this order):
 2. **Scene folders** (the folder itself or its sub-folders hold ``truth.json``, as the synthetic
    generator writes them): both ``left.png`` and ``right.png`` are used, with
    ``truth[view]["tip_px"]`` as the single tip of each and ``truth[view]["end_px"]`` (the
-   thread's other end) as a hard negative.
+   thread's other end) as a hard negative; each view also rectified with ``stereo.yml`` (the
+   image a pipeline gives its detector), tips mapped alike.
 3. **One JSON per image**: ``img001.png`` beside ``img001.json`` holding
    ``{"boxes": [[x0, y0, x1, y1], ...]}``.
 """
@@ -43,6 +44,9 @@ class LabelledImage:
     tips: np.ndarray = field(repr=False)
     group: str = "labels"
     negatives: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    #: (calibration file, view): use the image rectified with it, points mapped alike, as a
+    #: pipeline hands images to its detector
+    rectify: tuple[Path, str] | None = None
 
 
 def _boxes_to_tips(boxes: Any, where: str) -> np.ndarray:
@@ -96,8 +100,9 @@ def read_label_list(path: Path) -> list[LabelledImage]:
     return images
 
 
-def read_scenes(scenes: list[Path]) -> list[LabelledImage]:
-    """Both views of each scene folder (layout 2)."""
+def read_scenes(scenes: list[Path], rectified: bool = False) -> list[LabelledImage]:
+    """Both views of each scene folder (layout 2); with ``rectified``, each view a second time
+    as the pipeline's detector sees it: rectified with the scene's ``stereo.yml``."""
     images = []
     for scene in scenes:
         truth = _read_json(scene / "truth.json")
@@ -112,7 +117,10 @@ def read_scenes(scenes: list[Path]) -> list[LabelledImage]:
                 raise UsageError(f"{image}: {view} image of the scene not found")
             end = truth[view].get("end_px")
             negatives = _points([end] if end is not None else [], f"{scene / 'truth.json'}: {view}.end_px")
-            images.append(LabelledImage(image, tip, str(truth.get("scenario", "unknown")), negatives))
+            group = str(truth.get("scenario", "unknown"))
+            images.append(LabelledImage(image, tip, group, negatives))
+            if rectified:
+                images.append(LabelledImage(image, tip, group, negatives, rectify=(scene / "stereo.yml", view)))
     return images
 
 
@@ -129,18 +137,19 @@ def read_image_jsons(folder: Path) -> list[LabelledImage]:
     return images
 
 
-def find_labelled_images(data: str | os.PathLike) -> list[LabelledImage]:
+def find_labelled_images(data: str | os.PathLike, rectified: bool = False) -> list[LabelledImage]:
     """Every labelled image under ``data`` (see the module docstring for the layouts), in a fixed
-    order (sorted paths), so training is deterministic."""
+    order (sorted paths), so training is deterministic. ``rectified``: scene views also rectified
+    (`read_scenes`)."""
     root = Path(data)
     if not root.is_dir():
         raise UsageError(f"{root}: no such data folder")
     if (root / "labels.json").is_file():
         images = read_label_list(root / "labels.json")
     elif (root / "truth.json").is_file():
-        images = read_scenes([root])
+        images = read_scenes([root], rectified)
     elif scenes := sorted(p.parent for p in root.glob("*/truth.json")):
-        images = read_scenes(scenes)
+        images = read_scenes(scenes, rectified)
     else:
         images = read_image_jsons(root)
     if not images:

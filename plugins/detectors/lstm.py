@@ -130,6 +130,22 @@ def suppress_nearby(candidates: np.ndarray, radius: float, limit: int | None = N
 
 
 # --------------------------------------------------------------------------------------- plugin
+def average_with_mirror(confidence: np.ndarray, position: np.ndarray, mirrored_confidence: np.ndarray,
+                        mirrored_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Average the outputs on an image with those on its left-right mirror image.
+
+    640 px is exactly 20 cells, so mirroring maps cell column c onto column 19 - c and a
+    position x onto 639 - x; step k of a cell is averaged with step k of its mirror cell (the
+    positions weighted by their confidences).
+    """
+    mirrored_confidence = mirrored_confidence[:, :, ::-1]
+    mirrored_position = mirrored_position[:, :, ::-1].copy()
+    mirrored_position[..., 0] = INPUT_SIZE[0] - 1 - mirrored_position[..., 0]
+    weight = confidence / np.maximum(confidence + mirrored_confidence, 1e-12)
+    averaged = weight[..., None] * position + (1 - weight[..., None]) * mirrored_position
+    return 0.5 * (confidence + mirrored_confidence), averaged
+
+
 class LSTMParams(DetectorParams):
     model: str | None = Field(None, description="path to the ONNX model; None: the bundled plugins/detectors/lstm.onnx")
     threshold: float | None = Field(
@@ -139,6 +155,7 @@ class LSTMParams(DetectorParams):
     max_candidates: int = Field(5, ge=1, le=100, description="at most this many candidates, best first")
     nms_radius_px: float = Field(16.0, ge=0, description="candidates closer than this (at 640x480) merge into the best one")
     fallback: bool = Field(True, description="when nothing reaches the threshold, give the single most confident box anyway")
+    flip_average: bool = Field(False, description="also run on the mirrored image and average (twice the time)")
     threads: int = Field(1, ge=1, le=16, description="onnxruntime intra-op threads")
 
 
@@ -157,9 +174,14 @@ class LSTMDetector(Detector):
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(self.metadata)
 
     def predict(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480)."""
-        confidence, position = self.session.run(None, {self.input_name: prepare_image(image, self.channels)})
-        return confidence[0], position[0]
+        """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480);
+        with ``flip_average``, averaged with those of the mirrored image (`average_with_mirror`)."""
+        x = prepare_image(image, self.channels)
+        if not self.params.flip_average:
+            confidence, position = self.session.run(None, {self.input_name: x})
+            return confidence[0], position[0]
+        confidence, position = self.session.run(None, {self.input_name: np.concatenate([x, x[:, :, :, ::-1]])})
+        return average_with_mirror(confidence[0], position[0], confidence[1], position[1])
 
     def detect(self, image: np.ndarray, ctx: StageContext | None = None) -> np.ndarray:
         p = self.params

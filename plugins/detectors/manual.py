@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.errors import UsageError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Detector, DetectorParams, StageContext

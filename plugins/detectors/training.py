@@ -69,10 +69,13 @@ def load_tip_images(labelled: Sequence[LabelledImage], channels: int = 1, progre
     for i, item in enumerate(items):
         raw = load_image(item.path, "training")
         size = (raw.shape[1], raw.shape[0])
+        item_tips, item_negatives = item.tips, item.negatives
+        if item.rectify is not None:
+            raw, item_tips, item_negatives = _rectified(raw, item_tips, item_negatives, *item.rectify)
         small = resize_to_input(image_to_float(raw, channels))
         images[i] = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        tips.append(to_input_pixels(item.tips, size))
-        negatives.append(to_input_pixels(item.negatives, size))
+        tips.append(to_input_pixels(item_tips, size))
+        negatives.append(to_input_pixels(item_negatives, size))
         sizes.append(size)
     return TipImages(images, tips, sizes, [item.group for item in labelled], negatives)
 
@@ -134,6 +137,17 @@ def crop_window(tips: np.ndarray, crop: tuple[int, int], rng: np.random.Generato
     return int(rng.integers(0, max_x + 1)), int(rng.integers(0, max_y + 1))
 
 
+def _rectified(image: np.ndarray, tips: np.ndarray, negatives: np.ndarray, calibration: Path,
+               view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image rectified as the pipeline does, and its points mapped into it."""
+    from suturekit.framework.calibration import load_calibration
+    from suturekit.framework.stereo import Rectification
+
+    rect = Rectification.from_calibration(load_calibration(calibration), image_size=(image.shape[1], image.shape[0]))
+    mapped = [rect.to_rect(p, view) if len(p) else p for p in (tips, negatives)]
+    return rect.rectify_image(image, view), mapped[0], mapped[1]
+
+
 def augment(
     image: np.ndarray, tips: np.ndarray, rng: np.random.Generator, crop: tuple[int, int] | None = None,
     tip_fraction: float = 0.6, negatives: np.ndarray | None = None, negative_fraction: float = 0.0,
@@ -141,8 +155,9 @@ def augment(
     """A randomly perturbed copy of a 640x480 uint8 image (or a ``crop`` (width, height) window
     of it, see `crop_window`) and its tips (M, 2) in that copy's pixels.
 
-    Geometry: flips, rotation up to 10 degrees, scale 0.85-1.15, shifts up to 32 px (borders
-    filled black, as rectified images are, or grey); tips that leave the copy are dropped.
+    Geometry: flips, rotation up to 10 degrees, scale 0.7-1.2, shifts up to 32 px (borders
+    black, grey or the edge pixels repeated, as rectified images show them); tips that leave the
+    copy are dropped.
     Photometry (`Photometry`): gamma, contrast, brightness, per-channel gain, blur, noise.
     Returns the copy as float32 in [0, 1], the tips, and the (mean, deviation) of the whole
     augmented image for `standardize` (estimated on every 16th pixel when cropping, to save time).
@@ -152,7 +167,7 @@ def augment(
     affine = np.array([[1, 0, 0], [0, 1, 0]], np.float64)
     warped = rng.random() < 0.85
     if warped:
-        angle, scale = rng.uniform(-10, 10), rng.uniform(0.85, 1.15)
+        angle, scale = rng.uniform(-10, 10), float(np.exp(rng.uniform(np.log(0.7), np.log(1.2))))
         centre = (w / 2 - 0.5 + rng.uniform(-32, 32), h / 2 - 0.5 + rng.uniform(-32, 32))
         affine = cv2.getRotationMatrix2D(centre, angle, scale)
         affine[:, 2] += np.array([w / 2 - 0.5, h / 2 - 0.5]) - np.array(centre)
@@ -165,13 +180,15 @@ def augment(
     negatives = np.asarray(negatives if negatives is not None else np.zeros((0, 2)), np.float64).reshape(-1, 2)
     negatives = negatives @ affine[:, :2].T + affine[:, 2]
     look = Photometry.draw(rng, image.shape[2] if image.ndim == 3 else 1)
-    fill = 0.0 if rng.random() < 0.5 else float(np.median(image[::8, ::8]))
+    border_draw = rng.random()
+    border = cv2.BORDER_REPLICATE if border_draw < 0.35 else cv2.BORDER_CONSTANT
+    fill = 0.0 if border_draw < 0.7 else float(np.median(image[::8, ::8]))
     out_w, out_h = crop if crop is not None else (w, h)
     x0, y0 = crop_window(tips, crop, rng, tip_fraction, negatives, negative_fraction) if crop is not None else (0, 0)
     if warped:
         shifted = affine.copy()
         shifted[:, 2] -= (x0, y0)
-        patch = cv2.warpAffine(image, shifted, (out_w, out_h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+        patch = cv2.warpAffine(image, shifted, (out_w, out_h), flags=cv2.INTER_LINEAR, borderMode=border,
                                borderValue=(fill, fill, fill))
     else:
         patch = image[y0: y0 + out_h, x0: x0 + out_w]
@@ -187,7 +204,7 @@ def augment(
         quarter = affine.copy()
         quarter[:, 2] = (affine[:, :2] @ np.ones(2) + affine[:, 2] - 1) / 4
         small = cv2.warpAffine(small, quarter, (small.shape[1], small.shape[0]), flags=cv2.INTER_NEAREST,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=(fill, fill, fill))
+                               borderMode=border, borderValue=(fill, fill, fill))
     small = _gamma(small, look.gamma)
     mean = float(small.mean())
     small = np.clip(look.tone(small, mean), 0, 1)
@@ -318,7 +335,7 @@ class TrainConfig:
     hidden: int = 64
     steps: int = 3
     crop: tuple[int, int] | None = (256, 192)  # train on crops this big (multiples of 32) ...
-    full_epochs: int = 2  # ... except in the last epochs, on whole images
+    full_epochs: int = 1  # ... except in the last epochs, on whole images
     tip_crop_fraction: float = 0.5  # share of crops placed to contain a tip
     negative_crop_fraction: float = 0.3  # share placed to contain a hard negative (the thread's entry)
     weights: LossWeights = field(default_factory=LossWeights)
@@ -575,20 +592,23 @@ def train_from_folder(
     checkpoint: str | os.PathLike | None = None,
     val_dir: str | os.PathLike | None = None,
     threads: int = 1,
+    rectified: bool = True,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """`suturekit train`'s work: read the labelled images, train, checkpoint, export."""
+    """`suturekit train`'s work: read the labelled images (scene views also rectified, unless
+    ``rectified`` is False), train, checkpoint, export; with ``val_dir``, choose the confidence
+    threshold on it."""
     torch.set_num_threads(int(threads))
     out = Path(out)
     checkpoint = Path(checkpoint) if checkpoint is not None else out.with_suffix(".ckpt")
     if resume is not None:
         config.channels = TrainConfig.from_dict(load_checkpoint(Path(resume))["config"]).channels
-    labelled = find_labelled_images(data_dir)
+    labelled = find_labelled_images(data_dir, rectified=rectified)
     t0 = time.perf_counter()
     data = load_tip_images(labelled, config.channels, progress=progress)
     log(f"{len(data)} images from {data_dir} ({sum(len(t) for t in data.tips)} tips) loaded in {time.perf_counter() - t0:.0f} s")
-    val = load_tip_images(find_labelled_images(val_dir), config.channels) if val_dir is not None else None
+    val = load_tip_images(find_labelled_images(val_dir, rectified=rectified), config.channels) if val_dir is not None else None
 
     def on_epoch(epoch: int, net: TipNet, record: dict[str, float]) -> None:
         line = f"epoch {epoch}: loss {record['loss']:.4f} (position {record['position']:.4f}, confidence {record['confidence']:.4f}) in {record['seconds']:.0f} s"

@@ -224,6 +224,22 @@ def test_bad_labels_are_one_line_usage_errors(tmp_path, labels, message):
         find_labelled_images(tmp_path)
 
 
+def test_rectified_views_carry_their_tips(tmp_path):
+    from suturekit.framework.synth import generate_scene, write_scene
+
+    write_scene(generate_scene(3, "light", None, (640, 480)), tmp_path / "scene")
+    labelled = find_labelled_images(tmp_path / "scene", rectified=True)
+    assert [(item.path.name, item.rectify is not None) for item in labelled] == [
+        ("left.png", False), ("left.png", True), ("right.png", False), ("right.png", True)]
+    data = training.load_tip_images(labelled, channels=3)
+    for i in range(4):
+        image = data.images[i].astype(np.float32).mean(axis=2)
+        x, y = np.round(data.tips[i][0]).astype(int)
+        # the dark thread ends at the tip in the rectified images too
+        assert image[y - 2: y + 3, x - 2: x + 3].min() < np.median(image) - 40
+    assert not np.allclose(data.tips[0], data.tips[1], atol=1.0)  # rectifying moved it
+
+
 def test_per_image_json_and_scene_folders(tmp_path):
     import cv2
     from helpers.fake_tips import write_fake_scenes
