@@ -60,14 +60,21 @@ def potential_image(
     t = np.asarray(response, dtype=np.float64)
     if t.ndim != 2:
         raise ValueError(f"expected an HxW response, got shape {t.shape}")
-    t = np.clip(np.nan_to_num(t, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    # NaN counts as 0 (np.clip alone would keep it), ±inf clip to the ends
+    t = np.clip(np.where(np.isnan(t), 0.0, t), 0.0, 1.0)
 
     if form == "ridge":
         feature = t
     else:
         feature = gradient_magnitude(t)
-    base = s * feature + xi
-    return base**-4 + w
+    # base^-4 as 1 / (base²)², in place: several times faster than a float power
+    base = feature * s
+    base += xi
+    np.multiply(base, base, out=base)
+    np.multiply(base, base, out=base)
+    np.reciprocal(base, out=base)
+    base += w
+    return base
 
 
 def gradient_magnitude(field: np.ndarray) -> np.ndarray:

@@ -43,6 +43,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
+from . import _vesselness
 from ._hessian import HessianFilterParams, check_polarity, check_sigmas, multiscale_max
 
 GREY_LEVELS = 255.0  # C is expressed in 8-bit grey levels
@@ -57,6 +58,7 @@ def frangi(
     gamma: float = 2.0,
     polarity: str = "dark",
     return_scale: bool = False,
+    native: bool = True,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Multiscale Frangi vesselness T (eq. 5-8), float32 in [0, 1].
 
@@ -70,6 +72,9 @@ def frangi(
         0 turns normalisation off, as in scikit-image).
     polarity : "dark" (a dark thread on a brighter background, the paper's case) or "bright".
     return_scale : also return the σ that gave each pixel's maximum (0 where T is 0 at all scales).
+    native : compute the per-pixel response in the compiled ``_vesselness`` loop (one pass per
+        scale); False runs the numpy formulas below, the reference it follows (same result to
+        float32 rounding, several times slower).
     """
     sigmas = check_sigmas(sigmas)
     polarity = check_polarity(polarity)
@@ -113,7 +118,12 @@ def frangi(
         blobness *= mean > 0  # λ2 ≤ 0: not a thread of this polarity
         return blobness
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale)
+    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
+        c_eff = c / (GREY_LEVELS * sigma**gamma)
+        _vesselness.frangi_update(i_xx, i_xy, i_yy, sigma, float(blob_gain), -1.0 / (c_eff * c_eff),
+                                  polarity == "bright", best, best_scale)
+
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 

@@ -28,6 +28,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
+from . import _vesselness
 from ._hessian import HessianFilterParams, check_polarity, check_sigmas, multiscale_max
 
 # sup of σ²·∂²(G_σ ∗ I) over images I with values in [0, 1]: the integral of (σ² G'')₊.
@@ -39,6 +40,7 @@ def sato(
     sigmas: Sequence[float] = (1, 2, 3, 4),
     polarity: str = "dark",
     return_scale: bool = False,
+    native: bool = True,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Multiscale Sato tubeness, float32 in [0, 1] (1: a black bar 2σ wide on white).
 
@@ -48,6 +50,8 @@ def sato(
     sigmas : the scales σᵢ in pixels, each > 0.
     polarity : "dark" (a dark thread on a brighter background) or "bright".
     return_scale : also return the σ that gave each pixel's maximum (0 where it is 0 at all scales).
+    native : compute the per-pixel response in the compiled ``_vesselness`` loop; False runs the
+        numpy reference below (the same result to float32 rounding, slower).
     """
     sigmas = check_sigmas(sigmas)
     polarity = check_polarity(polarity)
@@ -60,7 +64,11 @@ def sato(
         largest *= np.float32(sigma * sigma / STRONGEST_LINE)
         return largest
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale)
+    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
+        _vesselness.sato_update(i_xx, i_xy, i_yy, sigma, sigma * sigma / STRONGEST_LINE, polarity == "bright",
+                                best, best_scale)
+
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 
