@@ -212,13 +212,19 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     # Below about half the spacing of the points every h interpolates them: the ladder starts there.
     scale = max(1.0, 0.5 * float(np.median(np.diff(t))) / SMOOTHING_LADDER_PX[0])
     ladder = [h * scale for h in SMOOTHING_LADDER_PX]
-    lengths = np.array([
-        polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification)) for h in ladder
-    ])
-    change = np.abs(np.diff(lengths)) / np.maximum(lengths[1:], 1e-12)
-    settled = np.flatnonzero(change < SETTLED_CHANGE)
-    k = int(settled[0]) if len(settled) else int(np.argmin(change))
-    return ladder[k]
+
+    def length(h: float) -> float:
+        return polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification))
+
+    # Climb only as far as the first settled step (each rung is two spline fits).
+    lengths = [length(ladder[0])]
+    changes: list[float] = []
+    for h in ladder[1:]:
+        lengths.append(length(h))
+        changes.append(abs(lengths[-1] - lengths[-2]) / max(lengths[-1], 1e-12))
+        if changes[-1] < SETTLED_CHANGE:
+            return ladder[len(changes) - 1]
+    return ladder[int(np.argmin(changes))]
 
 
 def _curve(uvd: np.ndarray, params: ReconstructParams, rectification):
