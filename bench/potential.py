@@ -19,7 +19,6 @@ import warnings
 import cv2
 import numpy as np
 import skfmm
-
 from suturekit.framework.imageops import to_gray
 from suturekit.framework.potential import potential_image
 from suturekit.framework.synth import SCENARIOS, generate_scene

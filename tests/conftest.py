@@ -8,7 +8,7 @@ TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
     sys.path.insert(0, str(TESTS))
 
-import pytest  # noqa: E402
+import pytest
 
 
 class FakeEntryPoint:

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 from rerun.chunk import RrdReader
-
 from suturekit.framework.api import sample_pair
 from suturekit.framework.cli import main
 

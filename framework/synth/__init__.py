@@ -14,5 +14,15 @@ from .dataset import generate_dataset, scene_seed, write_scene
 from .scenarios import SCENARIOS
 from .scene import TRUTH_SCHEMA, Layout, Scene, generate_scene, layout_scene, render_layout
 
-__all__ = ["SCENARIOS", "Layout", "Scene", "TRUTH_SCHEMA", "generate_dataset", "generate_scene", "layout_scene",
-           "render_layout", "scene_seed", "write_scene"]
+__all__ = [
+    "SCENARIOS",
+    "TRUTH_SCHEMA",
+    "Layout",
+    "Scene",
+    "generate_dataset",
+    "generate_scene",
+    "layout_scene",
+    "render_layout",
+    "scene_seed",
+    "write_scene",
+]

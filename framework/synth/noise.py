@@ -20,8 +20,8 @@ def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell: float) -
     lattice_rows = int(np.ceil(rows / cell)) + 4
     lattice_cols = int(np.ceil(cols / cell)) + 4
     lattice = rng.standard_normal((lattice_rows, lattice_cols)).astype(np.float32)
-    up_rows = int(round(lattice_rows * cell))
-    up_cols = int(round(lattice_cols * cell))
+    up_rows = round(lattice_rows * cell)
+    up_cols = round(lattice_cols * cell)
     up = cv2.resize(lattice, (up_cols, up_rows), interpolation=cv2.INTER_CUBIC)
     r0 = int(rng.integers(int(cell), max(int(cell) + 1, up_rows - rows - int(cell) + 1)))
     c0 = int(rng.integers(int(cell), max(int(cell) + 1, up_cols - cols - int(cell) + 1)))

@@ -66,8 +66,8 @@ def _candidate_pixels(distorted: np.ndarray, seg_reach: np.ndarray, width: int, 
     for vertex, segment in ((distorted[0], 0), (distorted[-1], len(start) - 1)):
         r = int(np.ceil(half[segment])) + 1
         gy, gx = np.mgrid[-r: r + 1, -r: r + 1]
-        caps_x.append(int(round(vertex[0])) + gx.ravel())
-        caps_y.append(int(round(vertex[1])) + gy.ravel())
+        caps_x.append(round(vertex[0]) + gx.ravel())
+        caps_y.append(round(vertex[1]) + gy.ravel())
         caps_seg.append(np.full(gx.size, segment))
     xs = np.concatenate([xs, *caps_x])
     ys = np.concatenate([ys, *caps_y])

@@ -126,7 +126,7 @@ def draw_look(rng: np.random.Generator, style: Style, thread_colour: str | None 
         albedo = np.zeros(3, np.float32)
         specular = 0.0
         braided = False
-    jpeg = int(round(rng.uniform(*style.jpeg_quality))) if rng.random() < style.jpeg_probability else None
+    jpeg = round(rng.uniform(*style.jpeg_quality)) if rng.random() < style.jpeg_probability else None
     return Look(
         style=style, thread_colour_name=thread_colour, thread_albedo=albedo, thread_braided=braided,
         thread_specular=float(specular),

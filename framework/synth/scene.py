@@ -158,7 +158,7 @@ def _crosses_in_image(rig: StereoRig, points_left: np.ndarray, thread: ThreadPat
     """Whether two parts of the thread far apart along it come within a thread width (plus
     2 px) of each other in either image."""
     arc = thread.dense_arc[: len(points_left)]
-    step = max(1, int(round(0.5 / max(arc[1] - arc[0], 1e-9))))
+    step = max(1, round(0.5 / max(arc[1] - arc[0], 1e-9)))
     pts, s = points_left[::step], arc[::step]
     far = np.abs(s[:, None] - s[None, :]) >= 2.5 * clearance
     for view in (rig.left, rig.right):
@@ -174,7 +174,7 @@ def _shadow(thread: ThreadPath, heightfield: Heightfield, light: np.ndarray, lig
     """Where the key light throws the thread's centreline on the surface, the shadow's half
     width and its blur (penumbra), in the tissue frame."""
     visible = thread.dense_elevation > 0
-    step = max(1, int(round(0.3 / max(thread.dense_arc[1] - thread.dense_arc[0], 1e-9))))
+    step = max(1, round(0.3 / max(thread.dense_arc[1] - thread.dense_arc[0], 1e-9)))
     P = thread.dense_points[visible][::step]
     away = P - light
     shadow = P.copy()

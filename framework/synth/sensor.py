@@ -74,6 +74,6 @@ def develop(radiance: np.ndarray, rays: np.ndarray, look: Look, gain: float, rng
         linear = np.clip(image * (_LINEAR_LEVELS - 1) + 0.5, 0, _LINEAR_LEVELS - 1).astype(np.uint16)
     out = _SRGB[linear]
     if look.jpeg_quality is not None:
-        ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
+        _, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
         out = cv2.imdecode(data, cv2.IMREAD_COLOR)
     return out

@@ -68,7 +68,7 @@ def _random_walk(rng: np.random.Generator, start: np.ndarray, heading: float, le
     """(N, 2) smooth random curve (mm) from ``start``: its curvature is smoothed white noise of
     about ``wiggle`` radians per mm."""
     n = max(2, int(length / step) + 1)
-    width = max(1, int(round(2.0 / step)))
+    width = max(1, round(2.0 / step))
     curvature = np.convolve(rng.normal(0.0, wiggle * np.sqrt(width), n + 2 * width), np.ones(width) / width, mode="same")
     theta = heading + np.cumsum(curvature[width: width + n]) * step
     steps = np.stack([np.cos(theta), np.sin(theta)], axis=1) * step
@@ -79,8 +79,8 @@ def _draw_curves(shape: tuple[int, int], curves_tex: list[np.ndarray], widths_te
     """Anti-aliased curves of (sub-texel) widths on a float32 [0, 1] mask."""
     mask = np.zeros(shape, np.uint8)
     for curve, width in zip(curves_tex, widths_tex):
-        thickness = max(1, int(round(width)))
-        value = int(round(255 * min(1.0, width / thickness)))
+        thickness = max(1, round(width))
+        value = round(255 * min(1.0, width / thickness))
         cv2.polylines(mask, [_pts(curve)], False, value, thickness, cv2.LINE_AA, _SHIFT)
     return mask.astype(np.float32) * np.float32(1.0 / 255.0)
 
@@ -88,8 +88,8 @@ def _draw_curves(shape: tuple[int, int], curves_tex: list[np.ndarray], widths_te
 def _draw_ellipses(shape: tuple[int, int], centres_tex: np.ndarray, axes_tex: np.ndarray, angles: np.ndarray) -> np.ndarray:
     mask = np.zeros(shape, np.uint8)
     for (cx, cy), (a, b), ang in zip(centres_tex, axes_tex, angles):
-        cv2.ellipse(mask, (int(round(cx * 16)), int(round(cy * 16))),
-                    (max(1, int(round(a * 16))), max(1, int(round(b * 16)))), float(np.degrees(ang)),
+        cv2.ellipse(mask, (round(cx * 16), round(cy * 16)),
+                    (max(1, round(a * 16)), max(1, round(b * 16))), float(np.degrees(ang)),
                     0, 360, 255, -1, cv2.LINE_AA, _SHIFT)
     return mask.astype(np.float32) * np.float32(1.0 / 255.0)
 

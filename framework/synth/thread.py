@@ -49,7 +49,7 @@ def resample_by_arc_length(points: np.ndarray, count: int) -> np.ndarray:
 
 def _min_separation(xy: np.ndarray, arc: np.ndarray, min_arc_gap: float) -> float:
     """Smallest distance between two points of the curve at least ``min_arc_gap`` apart along it."""
-    step = max(1, int(round(0.5 / max(arc[1] - arc[0], 1e-9))))
+    step = max(1, round(0.5 / max(arc[1] - arc[0], 1e-9)))
     pts, s = xy[::step], arc[::step]
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
     far = np.abs(s[:, None] - s[None, :]) >= min_arc_gap
@@ -64,7 +64,7 @@ def planar_curve(rng: np.random.Generator, length: float, clearance: float, min_
     The curvature is a random sum of 1-4 slow sinusoids and a bias, scaled to a random total
     turning of 0.3-2 turns of a half circle (arcs, S-curves, hooks, semi-hearts, open loops).
     """
-    count = int(round(length / DENSE_STEP_MM)) + 1
+    count = round(length / DENSE_STEP_MM) + 1
     s = np.linspace(0.0, length, count)
     ds = s[1] - s[0]
     for _ in range(_MAX_ATTEMPTS):
@@ -134,7 +134,7 @@ def make_thread(rng: np.random.Generator, heightfield: Heightfield, length: floa
     bumps = lift_profile(rng, length)
     entry_ramp = float(rng.uniform(2.0, 4.0))
     plane_arc = _cumulative_arc(curve)
-    truth_count = int(round(length / TRUTH_STEP_MM)) + 1
+    truth_count = round(length / TRUTH_STEP_MM) + 1
 
     def build(entry: float):
         e = _elevation(plane_arc, entry, radius, bumps, entry_ramp)

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from suturekit.framework import ablation as ablation_mod
 from suturekit.framework.ablation import load_ablation
 from suturekit.framework.ablation_run import run_ablation
@@ -127,7 +126,6 @@ def test_dask_gives_the_same_numbers_as_local(scene_set, tmp_path):
 
 def test_side_by_side_recording(scene_set, tmp_path):
     from rerun.chunk import RrdReader
-
     from suturekit.framework.ablation_run import record_side_by_side
 
     path = tmp_path / "ab.toml"

@@ -5,7 +5,6 @@ import cv2
 import numpy as np
 import pytest
 from helpers.scenes import write_pair
-
 from suturekit.framework import io
 from suturekit.framework.cli import main
 

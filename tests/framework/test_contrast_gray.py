@@ -5,7 +5,6 @@ import cv2
 import numpy as np
 import pytest
 from pydantic import ValidationError
-
 from suturekit.framework.imageops import contrast_gray, to_gray
 from suturekit.plugins.filters.frangi import Frangi
 

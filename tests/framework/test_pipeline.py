@@ -1,13 +1,16 @@
 """Pipeline validation: every problem reported at once, each with where, what and what instead."""
 from __future__ import annotations
 
-import tomllib
-
 import pytest
+import tomllib
 from helpers.fakeplugins import PIPELINE_TOML
-
 from suturekit.framework.errors import ConfigError, UsageError
-from suturekit.framework.pipeline import apply_overrides, load_pipeline, parse_value, validate_pipeline
+from suturekit.framework.pipeline import (
+    apply_overrides,
+    load_pipeline,
+    parse_value,
+    validate_pipeline,
+)
 
 
 def _data(**changes):

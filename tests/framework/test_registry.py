@@ -5,7 +5,6 @@ import inspect
 
 import pytest
 from conftest import FakeEntryPoint
-
 from suturekit.framework import hookspecs, registry
 from suturekit.framework.plugin import Filter, Params
 

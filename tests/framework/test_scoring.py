@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from suturekit.framework.scoring import point_to_polyline_distances, score, summarize
 from suturekit.framework.synth import layout_scene
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import sys
 
 import pytest
-
 from suturekit.framework.cli import main
 from suturekit.framework.commands.view import recording_path, viewer_command
 from suturekit.framework.errors import UsageError

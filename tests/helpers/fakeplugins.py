@@ -9,9 +9,16 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.plugin import Detector, DetectorParams, Filter, Matcher, Params, Solver, Tracer
+from suturekit.framework.plugin import (
+    Detector,
+    DetectorParams,
+    Filter,
+    Matcher,
+    Params,
+    Solver,
+    Tracer,
+)
 
 
 class FixedTipParams(DetectorParams):

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from suturekit.framework.calibration import Calibration, save_calibration
 
 WIDTH, HEIGHT = 320, 240

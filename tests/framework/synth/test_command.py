@@ -5,7 +5,6 @@ import argparse
 import json
 
 import pytest
-
 from suturekit.framework.commands import synth
 from suturekit.framework.errors import UsageError
 

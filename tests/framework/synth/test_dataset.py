@@ -6,10 +6,15 @@ import json
 import cv2
 import numpy as np
 import pytest
-
 from suturekit.framework.calibration import load_calibration
 from suturekit.framework.errors import UsageError
-from suturekit.framework.synth import SCENARIOS, generate_dataset, generate_scene, scene_seed, write_scene
+from suturekit.framework.synth import (
+    SCENARIOS,
+    generate_dataset,
+    generate_scene,
+    scene_seed,
+    write_scene,
+)
 
 SMALL = (256, 144)
 FILES = ("left.png", "right.png", "stereo.yml", "truth.json")

@@ -3,7 +3,6 @@ distance to the nearest segment and the side it lies on."""
 from __future__ import annotations
 
 import numpy as np
-
 from suturekit.framework.scoring import point_to_polyline_distances
 from suturekit.framework.synth.raster import decimate, polyline_band
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 from suturekit.framework.synth import layout_scene
 from suturekit.framework.synth.rig import UNDISTORT_CRITERIA, sample_rig
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 import suturekit.data
 from suturekit.framework.calibration import load_calibration
 from suturekit.framework.synth import TRUTH_SCHEMA

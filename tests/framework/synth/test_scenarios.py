@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from suturekit.framework.errors import UsageError
 from suturekit.framework.synth import SCENARIOS, TRUTH_SCHEMA, generate_scene, layout_scene
 from suturekit.framework.synth.scene import frame_margin_px

@@ -3,9 +3,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from suturekit.framework.synth.surface import sample_heightfield
-from suturekit.framework.synth.thread import TRUTH_STEP_MM, _min_separation, make_thread, planar_curve, polyline_length
+from suturekit.framework.synth.thread import (
+    TRUTH_STEP_MM,
+    _min_separation,
+    make_thread,
+    planar_curve,
+    polyline_length,
+)
 
 
 @pytest.mark.parametrize("length", [50.0, 80.0, 100.0, 37.5])
