@@ -4,7 +4,8 @@ error, success rate and time per trace, for front-back and geodesic.
     .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
 
 Each scene is rendered, rectified, filtered (the Frangi plugin, polarity from the tip; its other
-parameters the defaults unless given) and marched (MFMM, early stop on the mask) once per view; both tracers then run on the same arrival map from the truth
+parameters the defaults unless given) and marched (MFMM, early stop on the tip's mask component as the solver plugins do, or with --stop mask
+on the whole mask) once per view; both tracers then run on the same arrival map from the truth
 tip. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
 means are over the successful traces; time is the tracer alone, best of 3.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from helpers.tracer_scenes import OutOfFrame, prepare_view, scores
+from helpers.tracer_scenes import STOPS, OutOfFrame, prepare_view, scores
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.synth import SCENARIOS, generate_scene
 from suturekit.plugins.tracers import trace_front_back, trace_geodesic
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--w", type=float, help="potential constant w (default: the filter's)")
     parser.add_argument("--threshold", type=float, help="mask threshold on the response (default: the filter's)")
     parser.add_argument("--grey", choices=("luma", "contrast"), help="grey conversion (default: the filter's)")
+    parser.add_argument("--stop", choices=STOPS, default="component", help="solver early stop: the mask component holding the tip, as the solver plugins do (default), or the whole mask")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
@@ -57,7 +59,7 @@ def main() -> None:
             scene = generate_scene(seed, scenario, size=size)
             for view_name in ("left", "right"):
                 try:
-                    view = prepare_view(scene, view_name, filter_params=filter_params)
+                    view = prepare_view(scene, view_name, filter_params=filter_params, stop=args.stop)
                 except OutOfFrame as exc:
                     skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
                     continue
@@ -78,7 +80,7 @@ def main() -> None:
                     results[name].append(row)
                     if args.verbose:
                         print(name, _line(row), flush=True)
-    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, Frangi polarity auto, filter params {filter_params or 'defaults'}, MFMM)")
+    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, Frangi polarity auto, filter params {filter_params or 'defaults'}, MFMM, stop {args.stop})")
     print(f"{'tracer':12s} {'success':>8s} {'end med':>8s} {'end p90':>8s} {'2D mean':>8s} {'2D max':>8s} {'ms/trace':>9s}")
     for name, rows in results.items():
         ok = [r for r in rows if r["ok"]]

@@ -220,6 +220,7 @@ def locate_end(
     reference_px: float = 40.0,
     hold_px: float = 2.0,
     step: float = 0.25,
+    last_fall: bool = False,
 ) -> np.ndarray:
     """Place the far end of a centreline where the thread ends along its axis.
 
@@ -273,7 +274,13 @@ def locate_end(
     below = ~above[start:]
     run = np.convolve(below[::-1].astype(int), np.ones(hold, int), mode="full")[: len(below)][::-1]
     stays = below & ((run >= hold) | (np.arange(len(below)) > len(below) - hold))
-    found = np.flatnonzero(stays)
+    if last_fall:
+        # the last fall: after the last sample above the level, so a faint stretch just before
+        # a brighter end does not end the thread early
+        falls = np.flatnonzero(stays[1:] & ~below[:-1]) + 1
+        found = falls[-1:] if len(falls) else np.flatnonzero(stays)
+    else:
+        found = np.flatnonzero(stays)
     if len(found) == 0:
         return points.copy()
     j = start + int(found[0])  # first sample below; j - 1 is above

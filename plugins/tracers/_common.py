@@ -11,6 +11,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
+from ._extent import thread_extent
 from ._thread import ThreadComponent, local_halfwidth, off_thread_fraction, thread_component
 from ._walk import arrival_slope, pixel_of
 
@@ -48,6 +49,10 @@ class TracerParams(Params):
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
     end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: a clean rounded end; 2.75, measured on the synthetic scenes: the entry hole darkens past the end; 0: where it falls)")
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
+    tail_widening: float = Field(2.0, ge=0, le=10, description="with tail_level: points where the response is more than this many times as wide as along the thread do not count as thread either (a blob or puncture past the end; 0: width not checked)")
+    max_turn_deg: float = Field(45.0, gt=0, le=180, description="when ends are weighed: a way down is thread only up to its first corner sharper than this between 8 px chords (the synthetic threads turn by at most ~40°)")
+    end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
+    tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
 
 
 def check_inputs(
@@ -126,7 +131,9 @@ def finish(
     turning_point: np.ndarray | None = None,
     front: np.ndarray | None = None,
 ) -> Trace:
-    """Check the traced pixel path and turn it into the refined centreline."""
+    """Check the traced pixel path and turn it into the refined centreline: moved onto the ridge
+    (`refine_centerline`), cut where the thread's response ends for good (`thread_extent`), the
+    end placed where the response falls along the axis (`locate_end`)."""
     if len(contour) < 2 or polyline_length(contour.astype(np.float64)) < p.min_length_px:
         raise ReconstructionError(f"the traced path is too short ({len(contour)} px, need {p.min_length_px:g})")
     off = off_thread_fraction(contour, mask, p.bridge_px)
@@ -135,8 +142,11 @@ def finish(
     centerline = refine_centerline(
         contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px
     )
+    if p.tail_level > 0:
+        last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening)
+        centerline = centerline[: last + 1]
     if p.end_level > 0:
-        centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset)
+        centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall)
     length = polyline_length(centerline)
     if length < p.min_length_px:
         raise ReconstructionError(f"the traced centreline is too short ({length:.1f} px, need {p.min_length_px:g})")

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
-from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
@@ -21,6 +20,7 @@ from ._common import (
     run_plugin,
     walk_step,
 )
+from ._ends import arrival_peaks, longest_thread
 from ._thread import end_in_roi
 from ._walk import arrival_slope, back_propagation, descent_path, front_propagation, ring_branches
 from .geodesic import GeodesicParams, thread_end
@@ -33,6 +33,7 @@ class FrontBackParams(TracerParams):
     tie: float = Field(1.5, ge=0, le=10, description="front propagation: candidates at most this many typical step increases later than the current point tie, and the strongest filter response among them wins (0: eq. 22 alone)")
     straightness: float = Field(1.0, ge=0, le=10, description="front propagation: among tied candidates, the response is credited this fraction of the thread's ridge level times the cosine of the turn (0: no preference for going straight)")
     extend: bool = Field(True, description="after the end is refined in the RoI, carry on to the thread's farthest pixel in arrival time (the geodesic end) if the way down from it passes through that end: the front walk stopped short")
+    candidates: int = Field(8, ge=0, le=64, description="also weigh this many other ends — p_turn, the geodesic end and the latest thread pixels of the front's branches — and keep the one whose way down carries the thread farthest (`longest_thread`; 0: the paper's end alone)")
     max_off_thread_px: float = Field(30.0, gt=0, le=1000, description="front propagation also stops after this many px off the thread (off the mask or below on_level); the turning point is then the last point on it (a ridge potential's front does not turn round the end)")
 
 
@@ -59,7 +60,9 @@ def trace_front_back(
        ``max_slowdown`` times slower than along the walk (arrival-map slope, eq. 12), with a
        response of at least ``on_level`` times the walk's ridge level, and reached no later than
        the thread's pace allows from p_turn: the far end along the thread, not its slow blurred
-       rim, a fainter line carrying on from the end, nor clutter behind a slow gap;
+       rim, a fainter line carrying on from the end, nor clutter behind a slow gap; where no
+       candidate was reached later than p_turn (a faint thread whose mask breaks up near its
+       end), p_e is p_turn itself: the refinement never moves the end back along the front;
     4. with ``extend``: if the thread's farthest pixel in arrival time (`thread_end`) lies beyond
        p_e on the same way down to the tip, the walk stopped short and that pixel is p_e;
     5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
@@ -108,20 +111,35 @@ def trace_front_back(
         around=turning, radius=p.roi_size_px // 2,
     )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
-    if end is None:
-        raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
+    if end is None or time[end[1], end[0]] < time[turning[1], turning[0]]:
+        # the refinement moves the end on along the front, never back behind p_turn (the mask
+        # of a faint thread may hold no quick pixel near its end)
+        end = turning
+    far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level)) if p.extend or p.candidates else None
     if p.extend:
-        end = _extend_along_thread(time, response, mask, thread, p, end, step)
+        end = _extend_along_thread(time, far, end, step)
     contour = back_propagation(time, end, step=step)
+    if p.candidates > 0:
+        others = [turning]
+        if far is not None:
+            others.append(far)
+        threadlike = quick_pixels(time, thread.pixels, pace * p.max_slowdown, response=response, min_response=level)
+        others += arrival_peaks(time, threadlike, p.roi_size_px // 2, p.candidates)
+        chosen = longest_thread(
+            [end, *others], lambda e: back_propagation(time, e, step=step), response, mask,
+            reference=contour, level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px,
+            margin_px=p.roi_size_px / 4, max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
+        )
+        if chosen is not None:
+            end, contour = chosen
     return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
 
 
-def _extend_along_thread(time, response, mask, thread, p: FrontBackParams, end: tuple[int, int], step: int):
-    """If the thread's farthest pixel in arrival time (`thread_end`, the geodesic tracer's end)
-    lies beyond ``end`` on the same way down to the tip — its steepest descent passes through
-    ``end`` — the front walk stopped short (a shadow strand beside the thread, a faint stretch)
-    and that pixel is the end."""
-    far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level))
+def _extend_along_thread(time, far: tuple[int, int] | None, end: tuple[int, int], step: int):
+    """If the thread's farthest pixel in arrival time ``far`` (`thread_end`, the geodesic
+    tracer's end) lies beyond ``end`` on the same way down to the tip — its steepest descent
+    passes through ``end`` — the front walk stopped short (a shadow strand beside the thread, a
+    faint stretch) and that pixel is the end."""
     if far is None or not time[far[1], far[0]] > time[end[1], end[0]]:
         return end
     way = descent_path(time, far)

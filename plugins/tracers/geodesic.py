@@ -11,26 +11,20 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin
+from ._ends import arrival_peaks, longest_thread
 from ._walk import arrival_slope, descent_path
 
 
 class GeodesicParams(TracerParams):
     max_slowdown: float = Field(3.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread near the tip (arrival-map slope, eq. 12); tight, since the largest arrival time favours slow pixels")
+    candidates: int = Field(8, ge=0, le=64, description="also weigh the latest thread pixels of this many of the front's branches as ends and keep the one whose way down carries the thread farthest (`longest_thread`; 0: the farthest pixel alone)")
+    peak_radius_px: int = Field(20, ge=1, le=200, description="a branch end is the latest thread pixel within this radius (px)")
     near_tip_px: int = Field(20, ge=3, le=200, description="the thread's pace, ridge level and the background's slope are measured within this distance (px) of the tip")
 
 
-def thread_end(
-    time: np.ndarray, response: np.ndarray, mask: np.ndarray, thread, p: GeodesicParams
-) -> tuple[int, int] | None:
-    """The far end: the thread pixel with the largest arrival time.
-
-    Thread pixels are mask pixels that look like the thread at the tip — crossed by the front at
-    most ``max_slowdown`` times slower than there (arrival-map slope, eq. 12), with a response of
-    at least ``on_level`` times the ridge level there — and that the front reached without
-    crossing background: in less time than one pixel of background costs (the background's
-    slope near the tip). So the thread's slow blurred rim, faint clutter and anything joined to
-    the thread only across background do not count, however late the front got there.
-    """
+def _near_tip(time, response, mask, thread, p: GeodesicParams):
+    """The thread's pace (arrival-map slope), ridge level and the background's slope near the
+    tip; None if the front crossed no thread pixel there."""
     h, w = time.shape
     ax, ay = thread.anchor
     r = p.near_tip_px
@@ -47,14 +41,49 @@ def thread_end(
     background = arrival_slope(time, bg_x + x0, bg_y + y0)
     background = background[np.isfinite(background)]
     budget = float(np.quantile(background, 0.9)) if len(background) else np.inf
-    ys, xs = np.nonzero(mask)
+    return pace, ridge, budget
+
+
+def threadlike_pixels(time, response, mask, thread, p: GeodesicParams) -> np.ndarray:
+    """The mask pixels that look like the thread at the tip (see `thread_end`)."""
+    out = np.zeros(mask.shape, dtype=bool)
+    near = _near_tip(time, response, mask, thread, p)
+    if near is None:
+        return out
+    pace, ridge, budget = near
+    reached = np.isfinite(time)
+    cols, rows = np.flatnonzero(reached.any(axis=0)), np.flatnonzero(reached.any(axis=1))
+    x0, y0 = int(cols[0]), int(rows[0])  # only where the front got to
+    ys, xs = np.nonzero(mask[y0 : int(rows[-1]) + 1, x0 : int(cols[-1]) + 1])
+    xs, ys = xs + x0, ys + y0
     t = time[ys, xs]
     keep = np.isfinite(t) & (t < budget) & (response[ys, xs] >= p.on_level * ridge)
-    ys, xs, t = ys[keep], xs[keep], t[keep]
+    ys, xs = ys[keep], xs[keep]
     keep = arrival_slope(time, xs, ys) <= p.max_slowdown * pace
-    if not keep.any():
+    out[ys[keep], xs[keep]] = True
+    return out
+
+
+def thread_end(
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, thread, p: GeodesicParams,
+    pixels: np.ndarray | None = None,
+) -> tuple[int, int] | None:
+    """The far end: the thread pixel with the largest arrival time.
+
+    Thread pixels are mask pixels that look like the thread at the tip — crossed by the front at
+    most ``max_slowdown`` times slower than there (arrival-map slope, eq. 12), with a response of
+    at least ``on_level`` times the ridge level there — and that the front reached without
+    crossing background: in less time than one pixel of background costs (the background's
+    slope near the tip). So the thread's slow blurred rim, faint clutter and anything joined to
+    the thread only across background do not count, however late the front got there.
+    ``pixels``: those thread pixels if already found (`threadlike_pixels`).
+    """
+    if pixels is None:
+        pixels = threadlike_pixels(time, response, mask, thread, p)
+    ys, xs = np.nonzero(pixels)
+    if len(ys) == 0:
         return None
-    best = int(np.argmax(np.where(keep, t, -np.inf)))
+    best = int(np.argmax(time[ys, xs]))
     return int(xs[best]), int(ys[best])
 
 
@@ -84,10 +113,20 @@ def trace_geodesic(
     p = params if params is not None else GeodesicParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
-    end = thread_end(time, response, mask, thread, p)
+    threadlike = threadlike_pixels(time, response, mask, thread, p)
+    end = thread_end(time, response, mask, thread, p, threadlike)
     if end is None:
         raise ReconstructionError("the front reached no thread pixel but across background: the path would leave the thread")
     contour = descent_path(time, end)
+    if p.candidates > 0:
+        peaks = arrival_peaks(time, threadlike, p.peak_radius_px, p.candidates)
+        chosen = longest_thread(
+            [end, *peaks], lambda e: descent_path(time, e), response, mask, reference=contour,
+            level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px, margin_px=p.peak_radius_px / 2,
+            max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
+        )
+        if chosen is not None:
+            end, contour = chosen
     return finish(contour, response, mask, p)
 
 

@@ -11,6 +11,7 @@ from suturekit.framework.stereo import Rectification
 from suturekit.framework.synth import generate_scene
 from suturekit.plugins.filters.frangi import Frangi, FrangiParams
 from suturekit.plugins.solvers import arrival_time
+from suturekit.plugins.solvers.early_stop import source_component
 from suturekit.plugins.tracers._common import valid_region
 
 
@@ -33,11 +34,20 @@ class View:
     valid: np.ndarray | None = None
 
 
-def prepare_view(scene, view: str, *, filter_params: dict | None = None, scheme: str = "mfmm") -> View:
+STOPS = ("component", "mask")
+
+
+def prepare_view(
+    scene, view: str, *, filter_params: dict | None = None, scheme: str = "mfmm", stop: str = "component"
+) -> View:
     """Rectify one view and run the pipeline's stages before the tracer on it: the Frangi filter
     plugin (polarity from the truth tip, unless ``filter_params`` say otherwise; they may also set
     the potential's s, xi, w, the mask threshold, grey) and the solver from the tip, stopping
-    early on the mask."""
+    early: with ``stop="component"`` as the solver plugins do by default (once the component of
+    the 3 px dilated mask that holds the tip is frozen, `source_component`), with ``"mask"``
+    once every mask pixel is (the whole mask: a map that reaches all the clutter)."""
+    if stop not in STOPS:
+        raise ValueError(f"stop must be one of {STOPS}, got {stop!r}")
     rect = Rectification.from_calibration(scene.calibration)
     image = rect.rectify_image(scene.left if view == "left" else scene.right, view)
     truth = scene.truth[view]
@@ -50,7 +60,8 @@ def prepare_view(scene, view: str, *, filter_params: dict | None = None, scheme:
     ctx = StageContext(stage="enhance", view=view, rng=np.random.default_rng(0), rectification=rect, image_shape=(h, w))
     params = FrangiParams(**{"polarity": "auto", **(filter_params or {})})
     out = Frangi(params).run({"image": image, "tip": tip}, ctx)
-    time = arrival_time(1.0 / out["potential"], tip[None, :], scheme=scheme, stop_mask=out["mask"])
+    stop_mask = out["mask"] if stop == "mask" else source_component(out["mask"], tip)
+    time = arrival_time(1.0 / out["potential"], tip[None, :], scheme=scheme, stop_mask=stop_mask)
     valid = valid_region(rect, view, (h, w))
     return View(view, time, out["response"], out["mask"], tip, centerline[-1].copy(), centerline, (h, w), valid)
 

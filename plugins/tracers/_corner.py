@@ -1,0 +1,56 @@
+"""Corners along a traced path: where it stops being one smooth thread.
+
+A suture is stiff on the scale of a few of its widths: along the real threads of the synthetic
+scenes the centreline turns by at most ~40° between two successive 8 px chords (measured on both
+benchmark seed sets, 112 views), while a way down that runs through a network of clutter (a
+vessel pattern, a textured patch) or off the thread's end onto a line touching it turns by
+45-150° there. So when candidate ends are weighed (`_ends`), a way down counts as thread only
+up to its first such corner.
+
+Polylines are (N, 2) float64 (x, y) pixels, ordered tip → end.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._centerline import resample_polyline, smooth_polyline
+
+
+def turn_angles(points: np.ndarray, chord: int) -> np.ndarray:
+    """The turn (degrees) at each point of a polyline sampled every 1 px: the angle between the
+    chord from ``chord`` samples back to it and the chord from it to ``chord`` samples ahead
+    (NaN within ``chord`` of either end)."""
+    points = np.asarray(points, dtype=np.float64)
+    n = len(points)
+    out = np.full(n, np.nan)
+    if chord < 1 or n < 2 * chord + 1:
+        return out
+    behind = points[chord : n - chord] - points[: n - 2 * chord]
+    ahead = points[2 * chord :] - points[chord : n - chord]
+    norm = np.hypot(*behind.T) * np.hypot(*ahead.T)
+    cos = np.einsum("ij,ij->i", behind, ahead) / np.maximum(norm, 1e-12)
+    out[chord : n - chord] = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return out
+
+
+def first_corner(
+    path: np.ndarray, *, max_turn_deg: float = 45.0, chord_px: int = 8, smoothing_px: float = 2.0
+) -> float | None:
+    """The arc length (px from the start) of the path's first corner, or None.
+
+    The path is resampled every 1 px and smoothed (σ = ``smoothing_px``); a corner is a run of
+    points turning by more than ``max_turn_deg`` between chords of ``chord_px`` (`turn_angles`),
+    placed at the run's sharpest point. ``max_turn_deg`` 180 finds none.
+    """
+    if max_turn_deg >= 180:
+        return None
+    points = resample_polyline(np.asarray(path, dtype=np.float64), 1.0)
+    if len(points) < 2 * chord_px + 1:
+        return None
+    angle = turn_angles(smooth_polyline(points, smoothing_px), chord_px)
+    sharp = np.nan_to_num(angle, nan=0.0) > max_turn_deg
+    if not sharp.any():
+        return None
+    start = int(np.argmax(sharp))
+    stop = start + int(np.argmin(sharp[start:])) if not sharp[start:].all() else len(sharp)
+    return float(start + int(np.argmax(angle[start:stop])))  # the samples lie 1 px apart
