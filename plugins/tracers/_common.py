@@ -11,6 +11,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
+from ._corner import first_corner
 from ._extent import thread_extent
 from ._thread import ThreadComponent, local_halfwidth, off_thread_fraction, thread_component
 from ._walk import arrival_slope, pixel_of
@@ -51,6 +52,8 @@ class TracerParams(Params):
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
     tail_widening: float = Field(2.0, ge=0, le=10, description="with tail_level: points where the response is more than this many times as wide as along the thread do not count as thread either (a blob or puncture past the end; 0: width not checked)")
     max_turn_deg: float = Field(45.0, gt=0, le=180, description="when ends are weighed: a way down is thread only up to its first corner sharper than this between 8 px chords (the synthetic threads turn by at most ~40°)")
+    tail_fade: float = Field(0.6, ge=0, lt=1, description="with tail_level: past the cut the thread goes on while its response mass stays at least this fraction of the few px before (a gradual fade, not a step down onto clutter; 0: no)")
+    hook_px: float = Field(25.0, ge=0, le=200, description="the centreline is cut at a corner sharper than max_turn_deg within this many px of its end (a hook onto a blob or crease beside the end; 0: no cut)")
     end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
 
@@ -142,8 +145,13 @@ def finish(
     centerline = refine_centerline(
         contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px
     )
+    if p.hook_px > 0 and len(centerline) > 2:
+        length = polyline_length(centerline)
+        hook = first_corner(centerline, max_turn_deg=p.max_turn_deg, after_px=length - p.hook_px)
+        if hook is not None:
+            centerline = resample_polyline(centerline, p.spacing_px)[: max(int(hook / p.spacing_px), 1) + 1]
     if p.tail_level > 0:
-        last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening)
+        last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening, fade=p.tail_fade)
         centerline = centerline[: last + 1]
     if p.end_level > 0:
         centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall)

@@ -5,7 +5,10 @@ scenes the centreline turns by at most ~40° between two successive 8 px chords 
 benchmark seed sets, 112 views), while a way down that runs through a network of clutter (a
 vessel pattern, a textured patch) or off the thread's end onto a line touching it turns by
 45-150° there. So when candidate ends are weighed (`_ends`), a way down counts as thread only
-up to its first such corner.
+up to its first such corner; and a corner within the last few tens of px of the traced
+centreline is a hook onto something beside the end (a blob, a short crease), not the thread,
+which runs straight into its entry hole. (A corner further from the end may be a tight bend of
+the thread itself, a U whose legs lie a few widths apart, so it is left alone there.)
 
 Polylines are (N, 2) float64 (x, y) pixels, ordered tip → end.
 """
@@ -34,13 +37,15 @@ def turn_angles(points: np.ndarray, chord: int) -> np.ndarray:
 
 
 def first_corner(
-    path: np.ndarray, *, max_turn_deg: float = 45.0, chord_px: int = 8, smoothing_px: float = 2.0
+    path: np.ndarray, *, max_turn_deg: float = 45.0, chord_px: int = 8, smoothing_px: float = 2.0,
+    after_px: float = 0.0,
 ) -> float | None:
     """The arc length (px from the start) of the path's first corner, or None.
 
     The path is resampled every 1 px and smoothed (σ = ``smoothing_px``); a corner is a run of
     points turning by more than ``max_turn_deg`` between chords of ``chord_px`` (`turn_angles`),
-    placed at the run's sharpest point. ``max_turn_deg`` 180 finds none.
+    placed at the run's sharpest point. Only corners at least ``after_px`` along count.
+    ``max_turn_deg`` 180 finds none.
     """
     if max_turn_deg >= 180:
         return None
@@ -48,6 +53,7 @@ def first_corner(
     if len(points) < 2 * chord_px + 1:
         return None
     angle = turn_angles(smooth_polyline(points, smoothing_px), chord_px)
+    angle[: max(int(np.ceil(after_px)), 0)] = np.nan
     sharp = np.nan_to_num(angle, nan=0.0) > max_turn_deg
     if not sharp.any():
         return None

@@ -65,7 +65,7 @@ def thread_length(
 
 
 def longest_thread(
-    candidates: Iterable[tuple[int, int]],
+    candidates: Iterable[tuple[tuple[int, int], float]],
     way_down: Callable[[tuple[int, int]], np.ndarray],
     response: np.ndarray,
     mask: np.ndarray,
@@ -74,21 +74,24 @@ def longest_thread(
     level: float,
     max_off_thread: float,
     bridge_px: int,
-    margin_px: float,
     max_turn_deg: float = 45.0,
     max_widening: float = 0.0,
 ) -> tuple[tuple[int, int], np.ndarray] | None:
-    """Among ``candidates`` (the first is the preferred end), the one whose way down to the tip
-    (``way_down(end)`` → pixel path tip → end) carries the thread the farthest (`thread_length`
-    against the median mass along the ``reference`` path, up to its first corner sharper than
-    ``max_turn_deg``); a way down more than ``max_off_thread`` off the mask (the fraction of its
-    pixels farther than ``bridge_px`` from it) does not count. Another end must beat the first
-    by ``margin_px``. Returns (end, path), or None if no candidate's way down stays on the
-    thread."""
+    """Among ``candidates`` — (end, handicap px) pairs, the preferred end first with handicap 0 —
+    the one whose way down to the tip (``way_down(end)`` → pixel path tip → end) carries the
+    thread the farthest less its handicap (`thread_length` against the median mass along the
+    ``reference`` path, up to its first corner sharper than ``max_turn_deg``); a way down more
+    than ``max_off_thread`` off the mask (the fraction of its pixels farther than ``bridge_px``
+    from it) does not count. The first of equals wins. Returns (end, path), or None if no
+    candidate's way down stays on the thread."""
     mass, _, halfwidth = thread_profile(_smooth_path(reference), response)
     typical = float(np.median(mass)) if len(mass) else 0.0
     best = None
-    for k, end in enumerate(dict.fromkeys(candidates)):  # unique, in order
+    seen = set()
+    for end, handicap in candidates:
+        if end in seen:
+            continue
+        seen.add(end)
         path = way_down(end)
         if len(path) < 2 or off_thread_fraction(path, mask, bridge_px) > max_off_thread:
             continue
@@ -96,7 +99,7 @@ def longest_thread(
             path, response, typical=typical, halfwidth=halfwidth, level=level, max_turn_deg=max_turn_deg,
             max_widening=max_widening,
         )
-        score = length + (margin_px if k == 0 else 0.0)
+        score = length - handicap
         if best is None or score > best[0]:
             best = (score, end, path)
     return None if best is None else (best[1], best[2])

@@ -71,6 +71,7 @@ def thread_extent(
     typical: float | None = None,
     halfwidth: float | None = None,
     max_widening: float = 0.0,
+    fade: float = 0.0,
 ) -> int:
     """The index of the last centreline point that still belongs to the thread.
 
@@ -79,7 +80,9 @@ def thread_extent(
     ``run_px`` consecutive points at or above it (so a lone bright speck further on does not
     count). With ``max_widening`` > 0 a point also has to be at most that many times as wide as
     the thread (its median width along the centreline; a blob, a puncture or a patch past the
-    end is wider). ``level`` 0 keeps the whole centreline.
+    end is wider). With ``fade`` > 0 the thread then goes on while each point's mass is at least
+    ``fade`` times the median over the ``2·run_px`` points before it: a gradual fade, not a step
+    down. ``level`` 0 keeps the whole centreline.
     """
     points = np.asarray(centerline, dtype=np.float64)
     last = len(points) - 1
@@ -99,4 +102,10 @@ def thread_extent(
     long_runs = np.flatnonzero(stops - starts >= run_px)
     if len(long_runs) == 0:
         return last
-    return int(stops[long_runs[-1]] - 1)
+    end = int(stops[long_runs[-1]] - 1)
+    # a thread that fades out gradually (light falling off) is still thread: carry on while
+    # the mass stays within `fade` of what it was a few px before; clutter past the end is a step
+    lag = 2 * run_px
+    while fade > 0 and end < last and mass[end + 1] >= fade * float(np.median(mass[max(end + 1 - lag, 0) : end + 1])):
+        end += 1
+    return end

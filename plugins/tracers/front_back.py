@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 from pydantic import Field
+from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
@@ -60,9 +61,7 @@ def trace_front_back(
        ``max_slowdown`` times slower than along the walk (arrival-map slope, eq. 12), with a
        response of at least ``on_level`` times the walk's ridge level, and reached no later than
        the thread's pace allows from p_turn: the far end along the thread, not its slow blurred
-       rim, a fainter line carrying on from the end, nor clutter behind a slow gap; where no
-       candidate was reached later than p_turn (a faint thread whose mask breaks up near its
-       end), p_e is p_turn itself: the refinement never moves the end back along the front;
+       rim, a fainter line carrying on from the end, nor clutter behind a slow gap;
     4. with ``extend``: if the thread's farthest pixel in arrival time (`thread_end`) lies beyond
        p_e on the same way down to the tip, the walk stopped short and that pixel is p_e;
     5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
@@ -111,24 +110,24 @@ def trace_front_back(
         around=turning, radius=p.roi_size_px // 2,
     )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
-    if end is None or time[end[1], end[0]] < time[turning[1], turning[0]]:
-        # the refinement moves the end on along the front, never back behind p_turn (the mask
-        # of a faint thread may hold no quick pixel near its end)
-        end = turning
+    if end is None:
+        raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
     far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level)) if p.extend or p.candidates else None
     if p.extend:
         end = _extend_along_thread(time, far, end, step)
     contour = back_propagation(time, end, step=step)
     if p.candidates > 0:
-        others = [turning]
+        # p_turn, the paper's own end estimate, needs a small lead; the others, anywhere on the
+        # thread's component, a large one (a long clutter branch can pass for thread)
+        others = [(turning, p.roi_size_px / 4)]
         if far is not None:
-            others.append(far)
+            others.append((far, 2.0 * p.roi_size_px))
         threadlike = quick_pixels(time, thread.pixels, pace * p.max_slowdown, response=response, min_response=level)
-        others += arrival_peaks(time, threadlike, p.roi_size_px // 2, p.candidates)
+        others += [(e, 2.0 * p.roi_size_px) for e in arrival_peaks(time, threadlike, p.roi_size_px // 2, p.candidates)]
         chosen = longest_thread(
-            [end, *others], lambda e: back_propagation(time, e, step=step), response, mask,
+            [(end, 0.0), *others], lambda e: back_propagation(time, e, step=step), response, mask,
             reference=contour, level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px,
-            margin_px=p.roi_size_px / 4, max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
+            max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
         )
         if chosen is not None:
             end, contour = chosen

@@ -121,8 +121,8 @@ def trace_geodesic(
     if p.candidates > 0:
         peaks = arrival_peaks(time, threadlike, p.peak_radius_px, p.candidates)
         chosen = longest_thread(
-            [end, *peaks], lambda e: descent_path(time, e), response, mask, reference=contour,
-            level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px, margin_px=p.peak_radius_px / 2,
+            [(end, 0.0), *((e, p.peak_radius_px / 2) for e in peaks)], lambda e: descent_path(time, e), response,
+            mask, reference=contour, level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px,
             max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
         )
         if chosen is not None:
