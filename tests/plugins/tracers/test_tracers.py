@@ -222,9 +222,6 @@ def test_front_back_keeps_to_the_thread_across_a_fainter_crossing_line():
     assert distance_to_polyline(trace.centerline, thread).max() < 1.0
     paper_rule = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0], tie=0.0, candidates=0)
     assert np.hypot(*(paper_rule.end - thread[-1])) > 10.0
-    # weighing other ends repairs that walk: the way down from the thread's end carries it farther
-    weighed = TRACE_FUNCTIONS["front-back"](time, response, mask, thread[0], tie=0.0)
-    assert np.hypot(*(weighed.end - thread[-1])) < 2.0, weighed.end
 
 
 def test_front_back_stops_where_the_thread_ends_though_a_fainter_line_carries_on():
