@@ -6,8 +6,10 @@
 - ``geodesic`` (`Geodesic`, `trace_geodesic`): the classical minimal path — the thread pixel
   farthest from the tip in arrival time, then the steepest descent back to the tip.
 
-Both end with the same sub-pixel centreline (`refine_centerline`, `locate_end`). The pure
-functions work on numpy arrays without the framework; points are (x, y) pixels.
+Both weigh several candidate ends by how far their way down carries the thread
+(`longest_thread`), and end with the same sub-pixel centreline, cut where the thread stops
+(`refine_centerline`, `thread_extent`, `first_corner`, `locate_end`). The pure functions work on
+numpy arrays without the framework; points are (x, y) pixels.
 """
 from ._centerline import (
     locate_end,
@@ -19,6 +21,9 @@ from ._centerline import (
     smooth_polyline,
 )
 from ._common import Trace, TracerParams, valid_region
+from ._corner import first_corner, turn_angles
+from ._ends import arrival_peaks, longest_thread, thread_length
+from ._extent import response_mass, thread_extent, thread_profile
 from ._thread import ThreadComponent, thread_component
 from ._walk import (
     FrontPropagation,
@@ -40,21 +45,29 @@ __all__ = [
     "ThreadComponent",
     "Trace",
     "TracerParams",
+    "arrival_peaks",
     "arrival_slope",
     "back_propagation",
     "descent_path",
+    "first_corner",
     "front_propagation",
     "locate_end",
+    "longest_thread",
     "polyline_length",
     "refine_centerline",
     "resample_polyline",
+    "response_mass",
     "ridge_halfwidth",
     "ridge_offsets",
     "ring_branches",
     "smooth_polyline",
     "thread_component",
     "thread_end",
+    "thread_extent",
+    "thread_length",
+    "thread_profile",
     "trace_front_back",
     "trace_geodesic",
+    "turn_angles",
     "valid_region",
 ]

@@ -4,7 +4,8 @@ A suture is stiff on the scale of a few of its widths: along the real threads of
 scenes the centreline turns by at most ~40° between two successive 8 px chords (measured on both
 benchmark seed sets, 112 views), while a way down that runs through a network of clutter (a
 vessel pattern, a textured patch) or off the thread's end onto a line touching it turns by
-45-150° there. So when candidate ends are weighed (`_ends`), a way down counts as thread only
+60-150° there. (Measured on the smoothed path a turn reads a little less sharp than it is; the
+45° threshold catches turns of about 60° and more.) So when candidate ends are weighed (`_ends`), a way down counts as thread only
 up to its first such corner; and a corner within the last few tens of px of the traced
 centreline is a hook onto something beside the end (a blob, a short crease), not the thread,
 which runs straight into its entry hole. (A corner further from the end may be a tight bend of

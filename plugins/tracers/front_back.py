@@ -65,9 +65,20 @@ def trace_front_back(
     4. with ``extend``: if the thread's farthest pixel in arrival time (`thread_end`) lies beyond
        p_e on the same way down to the tip, the walk stopped short and that pixel is p_e;
     5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
-    6. the path is checked (long enough, on the thread), moved onto the centreline with sub-pixel
-       accuracy (`refine_centerline`), and its end placed where the response along the axis
-       falls off (`locate_end`).
+    6. with ``candidates``: other ends are weighed against p_e (`longest_thread`) — p_turn, the
+       geodesic end and the latest thread pixels of the front's branches (`arrival_peaks`) —
+       by how far their way down (back propagation) carries the thread: along the refined
+       path, up to its first corner sharper than ``max_turn_deg`` (`first_corner`) and to
+       where the thread's response ends (`thread_extent`). p_turn must beat p_e by a quarter of
+       the RoI (the RoI's latest pixel may lie behind p_turn on a faint thread), the others by
+       two RoIs (a long clutter branch can pass for thread): a walk that went astray into a
+       patch of clutter is repaired, a sound one kept;
+    7. the path is checked (long enough, on the thread) and finished (`finish`): moved onto the
+       centreline with sub-pixel accuracy (`refine_centerline`), cut at a corner in its last
+       ``hook_px`` (a hook onto a blob or crease beside the end) and where the thread's
+       response ends for good (`thread_extent`: the mass across it falls below ``tail_level``
+       of its median, or it widens ``tail_widening`` times, and does not fade out gradually),
+       and its end placed where the response along the axis falls off (`locate_end`).
 
     ``time`` is the arrival map from the tip (inf where not reached), ``response`` the filter
     response, ``mask`` the thread mask, ``tip`` (x, y); all in the same (rectified) pixels.
@@ -83,7 +94,10 @@ def trace_front_back(
     fainter crossing line; and the walk also stops where it leaves the thread
     (``max_off_thread_px``, ``on_level``), since a ridge potential's front does not come back
     round the far end as the boundary potential's does (Fig. 5); several lines leaving the tip
-    are each walked, and the walk may be extended (``extend``).
+    are each walked, and the walk may be extended (``extend``); other ends are weighed
+    (``candidates``, 0: off), and the centreline is cut where it stops being the thread
+    (``hook_px``, ``tail_level``, 0: off), since a walk or a way down can run on past the end
+    onto whatever the mask joins to it.
     """
     p = params if params is not None else FrontBackParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)

@@ -105,10 +105,18 @@ def trace_geodesic(
     3. the path: discrete steepest descent of M from the end to the tip (`descent_path`); the
        minimal path of eq. 11 is the gradient descent of M, and an arrival map has no minimum but
        the source, so the descent cannot get stuck;
-    4. the same checks, sub-pixel centreline and end placement as the front-back tracer.
+    4. with ``candidates``: the latest thread pixels of the front's branches (`arrival_peaks`,
+       within ``peak_radius_px``) are weighed against that end by how far their way down
+       carries the thread (`longest_thread`: along the refined path, up to its first corner
+       sharper than ``max_turn_deg`` and to where the thread's response ends); another end
+       must beat the farthest pixel by half the peak radius. The farthest pixel is often on
+       clutter the thread touches, reached last though its way down leaves the thread;
+    5. the same checks, sub-pixel centreline, cuts and end placement as the front-back tracer
+       (`finish`).
 
     ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
-    that show the original image, `valid_region`). Options are the fields of `GeodesicParams`. Raises ReconstructionError when there is no thread.
+    that show the original image, `valid_region`). Options are the fields of `GeodesicParams`.
+    Raises ReconstructionError when there is no thread.
     """
     p = params if params is not None else GeodesicParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
