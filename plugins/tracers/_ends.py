@@ -24,7 +24,8 @@ from ._thread import off_thread_fraction
 
 def arrival_peaks(time: np.ndarray, pixels: np.ndarray, radius: int, count: int) -> list[tuple[int, int]]:
     """The ``pixels`` whose arrival time is the largest within ``radius`` (a square window)
-    among ``pixels``: the ends of the branches the front took. The latest ``count`` first."""
+    among ``pixels``: the ends of the branches the front took, one per ``radius`` (pixels tied
+    for the latest time within it are one end). The latest ``count`` first."""
     use = pixels & np.isfinite(time)
     cols, rows = np.flatnonzero(use.any(axis=0)), np.flatnonzero(use.any(axis=1))
     if len(cols) == 0:
@@ -34,8 +35,15 @@ def arrival_peaks(time: np.ndarray, pixels: np.ndarray, radius: int, count: int)
     values = np.where(use[box], time[box], -np.inf)
     peak = ndimage.maximum_filter(values, size=2 * radius + 1, mode="constant", cval=-np.inf)
     ys, xs = np.nonzero((values == peak) & np.isfinite(values))
-    order = np.argsort(-values[ys, xs], kind="stable")[:count]
-    return [(int(xs[i]) + x0, int(ys[i]) + y0) for i in order]
+    kept: list[tuple[int, int]] = []
+    for i in np.argsort(-values[ys, xs], kind="stable"):
+        x, y = int(xs[i]) + x0, int(ys[i]) + y0
+        # pixels tied for one branch's latest time: keep one
+        if all(max(abs(x - kx), abs(y - ky)) > radius for kx, ky in kept):
+            kept.append((x, y))
+            if len(kept) == count:
+                break
+    return kept
 
 
 def _smooth_path(contour: np.ndarray) -> np.ndarray:
@@ -89,8 +97,8 @@ def longest_thread(
     best = None
     seen = set()
     for end, handicap in candidates:
-        if end in seen:
-            continue
+        if any(max(abs(end[0] - x), abs(end[1] - y)) <= 2 for x, y in seen):
+            continue  # the same end (within 2 px) was weighed already
         seen.add(end)
         path = way_down(end)
         if len(path) < 2 or off_thread_fraction(path, mask, bridge_px) > max_off_thread:

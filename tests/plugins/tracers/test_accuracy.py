@@ -5,13 +5,14 @@ The views are made the pipeline's way: rectified, the Frangi filter plugin (σ =
 image along the colour direction that separates the thread at the tip, polarity from it; the
 mask at 0.05; the ridge potential with w = 1e-3, under which the geodesic tracer follows the
 thread better than with the default w = 0.1, whose cap makes faint clutter as quick as the
-thread), MFMM with early stopping on the mask. bench/tracers.py measures the same on more
-scenes.
+thread), MFMM stopping early on the tip's mask component as the solver plugins do.
+bench/tracers.py measures the same on more scenes.
 
 A trace succeeds when it returns and its end lies within 10 px of the truth; the error
 statistics are over the successful traces. front-back is held to the issue's targets (success
 95 %, end error median 2 px, 2D error mean 1 px); the classical geodesic tracer, which takes
-clutter joined to the thread for its far end more often, to a lower success floor.
+clutter joined to the thread for its far end more often, to a lower success floor (12 of these
+14 views since it weighs branch ends, 9 before).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from suturekit.plugins.tracers import trace_front_back, trace_geodesic
 SIZE = (1280, 720)
 SEED = 7000
 SUCCESS_END_PX = 10.0
-FLOORS = {"front-back": 0.95, "geodesic": 0.5}  # success rate
+FLOORS = {"front-back": 0.95, "geodesic": 0.75}  # success rate
 END_MEDIAN_PX = {"front-back": 2.0, "geodesic": 2.5}
 FILTER = {"grey": "contrast", "w": 1e-3}
 TRACERS = {"front-back": trace_front_back, "geodesic": trace_geodesic}
