@@ -53,7 +53,8 @@ class TracerParams(Params):
     tail_widening: float = Field(2.0, ge=0, le=10, description="with tail_level: points where the response is more than this many times as wide as along the thread do not count as thread either (a blob or puncture past the end; 0: width not checked)")
     max_turn_deg: float = Field(45.0, gt=0, le=180, description="when ends are weighed: a way down is thread only up to its first corner sharper than this between 8 px chords (the synthetic threads turn by at most ~40°)")
     tail_fade: float = Field(0.6, ge=0, lt=1, description="with tail_level: past the cut the thread goes on while its response mass stays at least this fraction of the few px before (a gradual fade, not a step down onto clutter; 0: no)")
-    hook_px: float = Field(25.0, ge=0, le=200, description="the centreline is cut at a corner sharper than max_turn_deg within this many px of its end (a hook onto a blob or crease beside the end; 0: no cut)")
+    hook_px: float = Field(25.0, ge=0, le=200, description="the centreline is cut at a corner sharper than hook_turn_deg within this many px of its end (a hook onto a blob or crease beside the end; 0: no cut)")
+    hook_turn_deg: float = Field(25.0, gt=0, le=180, description="a hook turns by more than this between 8 px chords (the synthetic threads turn by at most 15° in their last 25 px)")
     end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
 
@@ -147,7 +148,7 @@ def finish(
     )
     if p.hook_px > 0 and len(centerline) > 2:
         length = polyline_length(centerline)
-        hook = first_corner(centerline, max_turn_deg=p.max_turn_deg, after_px=length - p.hook_px)
+        hook = first_corner(centerline, max_turn_deg=p.hook_turn_deg, after_px=length - p.hook_px)
         if hook is not None:
             centerline = resample_polyline(centerline, p.spacing_px)[: max(int(hook / p.spacing_px), 1) + 1]
     if p.tail_level > 0:

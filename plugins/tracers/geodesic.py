@@ -17,7 +17,7 @@ from ._walk import arrival_slope, descent_path
 
 class GeodesicParams(TracerParams):
     max_slowdown: float = Field(3.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread near the tip (arrival-map slope, eq. 12); tight, since the largest arrival time favours slow pixels")
-    candidates: int = Field(8, ge=0, le=64, description="also weigh the latest thread pixels of this many of the front's branches as ends and keep the one whose way down carries the thread farthest (`longest_thread`; 0: the farthest pixel alone)")
+    candidates: int = Field(32, ge=0, le=64, description="also weigh the latest thread pixels of this many of the front's branches as ends and keep the one whose way down carries the thread farthest (`longest_thread`; 0: the farthest pixel alone)")
     peak_radius_px: int = Field(20, ge=1, le=200, description="a branch end is the latest thread pixel within this radius (px)")
     near_tip_px: int = Field(20, ge=3, le=200, description="the thread's pace, ridge level and the background's slope are measured within this distance (px) of the tip")
 
