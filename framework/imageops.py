@@ -135,3 +135,51 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray
     gray += np.float32(offset)
     np.clip(gray, 0.0, 1.0, out=gray)
     return np.ascontiguousarray(gray, dtype=np.float32), "bright"
+
+
+# The neighbourhood a thread is compared with, for a polarity per pixel: wide enough that the
+# thread itself (at most a few px wide) moves the local mean only a little.
+LOCAL_BACKGROUND_SIGMA_PX = 12.0
+_LOCAL_BACKGROUND_STEP = 4  # the local mean is smooth: computed at 1/4 resolution
+
+
+def thread_level(gray: np.ndarray, tip: np.ndarray, polarity: str) -> float | None:
+    """The thread's own grey level at the tip: the extreme of the disc of radius 4 px around it
+    that its polarity names (10th percentile if dark, 90th if bright; see `auto_polarity`), or
+    None when the tip is off the image."""
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    height, width = gray.shape
+    r = TIP_DISC_RADIUS
+    x0, x1 = max(0, round(x) - r), min(width, round(x) + r + 1)
+    y0, y1 = max(0, round(y) - r), min(height, round(y) + r + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    disc = gray[y0:y1, x0:x1][(xx - x) ** 2 + (yy - y) ** 2 <= r * r]
+    if not disc.size:
+        return None
+    low, high = np.percentile(disc, TIP_DISC_PERCENTILES)
+    return float(low if polarity == "dark" else high)
+
+
+def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
+                   sigma_px: float = LOCAL_BACKGROUND_SIGMA_PX) -> np.ndarray | None:
+    """A polarity per pixel, HxW bool (True: the thread would be dark there), or None (no tip
+    on the image).
+
+    A thread keeps its colour while the background changes: a grey thread is brighter than red
+    tissue and darker than a white highlight or a fat patch it crosses. So the thread's grey level
+    at the tip (`thread_level`) is compared with the local mean of the image around each pixel
+    (Gaussian, ``sigma_px``): where the neighbourhood is brighter than the thread, a thread there
+    would be dark. Near the tip this agrees with ``polarity``, the tip's own.
+    """
+    gray = np.asarray(gray, dtype=np.float32)
+    level = thread_level(gray, tip, polarity)
+    if level is None:
+        return None
+    height, width = gray.shape
+    step = _LOCAL_BACKGROUND_STEP if min(height, width) >= 8 * _LOCAL_BACKGROUND_STEP else 1
+    small = cv2.resize(gray, (max(1, width // step), max(1, height // step)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / step, borderType=cv2.BORDER_REFLECT)
+    background = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
+    return background > np.float32(level)

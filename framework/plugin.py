@@ -167,10 +167,13 @@ class FilterParams(Params):
     """Parameters every filter shares: the mask threshold and the potential (eq. 9-10)."""
 
     sigmas: tuple[float, ...] = Field((1.0, 2.0, 3.0, 4.0), min_length=1, description="scales σᵢ in pixels (eq. 3-5)")
-    polarity: Literal["dark", "bright", "auto"] = Field("dark", description="dark thread on bright background, the opposite, or decided near the tip")
+    polarity: Literal["dark", "bright", "auto", "local"] = Field(
+        "dark",
+        description="dark thread on bright background, the opposite, decided near the tip (auto), or per pixel (local: from the thread's level at the tip against each pixel's neighbourhood, for a thread that crosses highlights or shadows)",
+    )
     grey: Literal["luma", "contrast"] = Field(
         "luma",
-        description="grey conversion: luma (the paper's), or the colour direction that separates the thread at the tip from its background (needs polarity='auto')",
+        description="grey conversion: luma (the paper's), or the colour direction that separates the thread at the tip from its background (needs polarity='auto' or 'local')",
     )
     threshold: float = Field(0.05, ge=0, le=1, description="response above this is thread in the binary mask")
     potential: Literal["boundary", "ridge"] = Field("ridge", description="eq. 10 as printed (boundary, from |∇T|) or from T itself (ridge)")
@@ -178,8 +181,8 @@ class FilterParams(Params):
     xi: float = Field(0.1, gt=0, description="potential offset ξ (eq. 10)")
     @model_validator(mode="after")
     def _contrast_needs_auto(self) -> FilterParams:
-        if self.grey == "contrast" and self.polarity != "auto":
-            raise ValueError("grey='contrast' makes the thread the bright side: set polarity = 'auto'")
+        if self.grey == "contrast" and self.polarity not in ("auto", "local"):
+            raise ValueError("grey='contrast' makes the thread the bright side at the tip: set polarity = 'auto' or 'local'")
         return self
 
     w: float = Field(0.1, ge=0, description="constant cost w added to the potential (eq. 9); see suturekit.framework.potential for the defaults")
@@ -209,19 +212,32 @@ class Filter(Plugin):
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         """Return (response in [0, 1], best scale) for a float32 grey image in [0, 1]."""
 
+    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The response with a polarity per pixel (``dark``: HxW bool, True where the thread would
+        be dark). This default runs `enhance` for each polarity and keeps, at each pixel, the one
+        asked for; the Hessian filters override it to do both in one pass."""
+        response_dark, scale_dark = self.enhance(gray, "dark")
+        response_bright, scale_bright = self.enhance(gray, "bright")
+        return np.where(dark, response_dark, response_bright), np.where(dark, scale_dark, scale_bright)
+
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
-        from .imageops import auto_polarity, contrast_gray, to_gray
+        from .imageops import auto_polarity, contrast_gray, local_polarity, to_gray
         from .potential import potential_image
 
         p = self.params
         polarity = p.polarity  # type: ignore[attr-defined]
+        tip = inputs.get("tip")
         if p.grey == "contrast":  # type: ignore[attr-defined]
-            gray, polarity = contrast_gray(inputs["image"], inputs.get("tip"))
+            gray, at_tip = contrast_gray(inputs["image"], tip)
         else:
             gray = to_gray(inputs["image"])
-            if polarity == "auto":
-                polarity = auto_polarity(gray, inputs.get("tip"))
-        response, scale = self.enhance(gray, polarity)
+            at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
+        dark = local_polarity(gray, tip, at_tip) if polarity == "local" and tip is not None else None
+        if dark is not None:
+            ctx.log("dark", dark)
+            response, scale = self.enhance_local(gray, dark)
+        else:
+            response, scale = self.enhance(gray, at_tip)
         rect = getattr(ctx, "rectification", None)
         if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):
             valid = rect.valid_mask(ctx.view)

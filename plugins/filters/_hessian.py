@@ -150,9 +150,24 @@ def check_sigmas(sigmas: Iterable[float]) -> tuple[float, ...]:
 
 
 def check_polarity(polarity: str) -> str:
-    if polarity not in POLARITIES:
+    if not isinstance(polarity, str) or polarity not in POLARITIES:
         raise ValueError(f"polarity must be 'dark' or 'bright', got {polarity!r}")
     return polarity
+
+
+def polarity_signs(polarity, shape: tuple[int, ...]) -> tuple[str, np.ndarray | None]:
+    """``polarity`` as (one polarity, per-pixel signs or None).
+
+    A string is one polarity for the whole image. An HxW boolean array is a polarity per pixel
+    (True where the thread is darker than its surroundings): then the filter runs as "dark" on
+    the image multiplied, in effect, by the signs (+1 dark, -1 bright, float32) returned.
+    """
+    if isinstance(polarity, str):
+        return check_polarity(polarity), None
+    dark = np.asarray(polarity)
+    if dark.shape != tuple(shape) or dark.dtype != bool:
+        raise ValueError(f"a per-pixel polarity must be a boolean array of shape {tuple(shape)}, got {dark.dtype} {dark.shape}")
+    return "dark", np.where(dark, np.float32(1.0), np.float32(-1.0))
 
 
 NativeUpdate = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray], None]
@@ -163,6 +178,7 @@ def multiscale_max(
     sigmas: tuple[float, ...],
     response_at_scale: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
     native_update: NativeUpdate | None = None,
+    signs: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 8: the per-pixel maximum over scales of ``response_at_scale(mean, radius, sigma)``,
     and the σ that gave it (0 where the response is 0 at every scale; ties go to the smaller σ).
@@ -170,7 +186,9 @@ def multiscale_max(
     ``gray`` is float32 HxW. With ``native_update(i_xx, i_xy, i_yy, sigma, best, best_scale)``
     (a fused C++ loop from ``_vesselness`` that computes the same response and updates the
     maximum in place) the per-pixel work is one pass; otherwise ``response_at_scale`` runs in
-    numpy on strips of rows small enough to stay in the CPU cache.
+    numpy on strips of rows small enough to stay in the CPU cache. ``signs`` (float32 HxW, +1
+    or -1) is a per-pixel polarity: the eigenvalues' mean is multiplied by it (the Hessian of
+    the negated image), so the response is that of the "dark" case where +1.
     """
     # The Hessian ignores a constant offset: centring the image on its mean keeps float32
     # rounding of the smoothed values from leaving a response on flat regions.
@@ -188,6 +206,8 @@ def multiscale_max(
         for top in range(0, gray.shape[0], STRIP_ROWS):
             rows = slice(top, top + STRIP_ROWS)
             mean, radius = eigen_terms(i_xx[rows], i_xy[rows], i_yy[rows])
+            if signs is not None:
+                mean *= signs[rows]
             value = response_at_scale(mean, radius, sigma)
             better = (value > best[rows]).view(np.uint8)
             # Masked copies into the strips, in place (cv2.copyTo is several times faster

@@ -9,10 +9,12 @@
 // stereo pair filter at the same time on two threads.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <optional>
 #include <stdexcept>
 
 namespace py = pybind11;
@@ -65,8 +67,6 @@ Views check(const Image& i_xx, const Image& i_xy, const Image& i_yy, Image& best
   return {i_xx.data(), i_xy.data(), i_yy.data(), best.mutable_data(), best_scale.mutable_data(), n};
 }
 
-// Frangi (eq. 7): exp(-R_b^2 / (2 beta^2)) * (1 - exp(-S^2 / (2 C^2))) where lambda_2 > 0, else 0.
-// blob_gain = -1 / (2 beta^2); structure_gain = -1 / C_eff^2 (S^2 = 2 (mean^2 + radius^2)).
 // best = max(best, value), and best_scale = sigma where value won (strictly: ties keep the smaller
 // sigma, which came first). The scale is selected with integer masks: GCC will not vectorise
 // the same select written as a conditional.
@@ -112,13 +112,15 @@ inline float one_minus_exp(float x) {
 }
 
 // The loops take restrict pointers (the arrays never overlap: check() sees to distinct outputs)
-// and have no branches, so the compiler vectorises them, exponentials included.
+// and have no branches, so the compiler vectorises them, exponentials included. The polarity is
+// one sign for the image (+1 dark thread, -1 bright) or, with kPerPixel, one per pixel.
+template <bool kPerPixel>
 SUTUREKIT_CLONES void frangi_loop(const float* __restrict xx, const float* __restrict xy, const float* __restrict yy,
-                 float* __restrict best, float* __restrict best_scale, std::int64_t size, float sigma,
-                 float blob_gain, float structure_gain, float sign) {
+                                  const float* __restrict signs, float* __restrict best, float* __restrict best_scale,
+                                  std::int64_t size, float sigma, float blob_gain, float structure_gain, float sign) {
   const std::int32_t sigma_bits = float_bits(sigma);
   for (std::int64_t k = 0; k < size; ++k) {
-    const float mean = sign * ((xx[k] + yy[k]) * 0.5f);
+    const float mean = (kPerPixel ? signs[k] : sign) * ((xx[k] + yy[k]) * 0.5f);
     const float half_diff = (xx[k] - yy[k]) * 0.5f;
     const float radius = std::sqrt(half_diff * half_diff + xy[k] * xy[k]);
     const float structure = one_minus_exp((mean * mean + radius * radius) * structure_gain);
@@ -130,35 +132,54 @@ SUTUREKIT_CLONES void frangi_loop(const float* __restrict xx, const float* __res
   }
 }
 
+template <bool kPerPixel>
 SUTUREKIT_CLONES void sato_loop(const float* __restrict xx, const float* __restrict xy, const float* __restrict yy,
-               float* __restrict best, float* __restrict best_scale, std::int64_t size, float sigma, float gain,
-               float sign) {
+                                const float* __restrict signs, float* __restrict best, float* __restrict best_scale,
+                                std::int64_t size, float sigma, float gain, float sign) {
   const std::int32_t sigma_bits = float_bits(sigma);
   for (std::int64_t k = 0; k < size; ++k) {
     const float mean = (xx[k] + yy[k]) * 0.5f;
     const float half_diff = (xx[k] - yy[k]) * 0.5f;
     const float radius = std::sqrt(half_diff * half_diff + xy[k] * xy[k]);
-    const float largest = mean * sign + radius;
+    const float largest = mean * (kPerPixel ? signs[k] : sign) + radius;
     const float value = (largest > 0.0f ? largest : 0.0f) * gain;
     keep_larger(value, sigma_bits, best[k], best_scale[k]);
   }
 }
 
+// The per-pixel signs, if given: float32 of the same size, +1 (dark) or -1 (bright).
+const float* sign_map(const std::optional<Image>& signs, std::int64_t size) {
+  if (!signs) return nullptr;
+  if (signs->size() != size) throw std::invalid_argument("signs must have the shape of the image");
+  return signs->data();
+}
+
 // Frangi (eq. 7): exp(-R_b^2 / (2 beta^2)) * (1 - exp(-S^2 / (2 C^2))) where lambda_2 > 0, else 0.
 // blob_gain = -1 / (2 beta^2); structure_gain = -1 / C_eff^2 (S^2 = 2 (mean^2 + radius^2)).
 void frangi_update(const Image& i_xx, const Image& i_xy, const Image& i_yy, float sigma, float blob_gain,
-                   float structure_gain, bool bright, Image best, Image best_scale) {
+                   float structure_gain, bool bright, Image best, Image best_scale, const std::optional<Image>& signs) {
   const Views v = check(i_xx, i_xy, i_yy, best, best_scale);
+  const float* per_pixel = sign_map(signs, v.size);
   py::gil_scoped_release release;
-  frangi_loop(v.xx, v.xy, v.yy, v.best, v.best_scale, v.size, sigma, blob_gain, structure_gain, bright ? -1.0f : 1.0f);
+  if (per_pixel) {
+    frangi_loop<true>(v.xx, v.xy, v.yy, per_pixel, v.best, v.best_scale, v.size, sigma, blob_gain, structure_gain, 0.0f);
+  } else {
+    frangi_loop<false>(v.xx, v.xy, v.yy, nullptr, v.best, v.best_scale, v.size, sigma, blob_gain, structure_gain,
+                       bright ? -1.0f : 1.0f);
+  }
 }
 
 // Sato: gain * max(lambda_max, 0), lambda_max = sign * mean + radius (of the possibly negated image).
 void sato_update(const Image& i_xx, const Image& i_xy, const Image& i_yy, float sigma, float gain, bool bright,
-                 Image best, Image best_scale) {
+                 Image best, Image best_scale, const std::optional<Image>& signs) {
   const Views v = check(i_xx, i_xy, i_yy, best, best_scale);
+  const float* per_pixel = sign_map(signs, v.size);
   py::gil_scoped_release release;
-  sato_loop(v.xx, v.xy, v.yy, v.best, v.best_scale, v.size, sigma, gain, bright ? -1.0f : 1.0f);
+  if (per_pixel) {
+    sato_loop<true>(v.xx, v.xy, v.yy, per_pixel, v.best, v.best_scale, v.size, sigma, gain, 0.0f);
+  } else {
+    sato_loop<false>(v.xx, v.xy, v.yy, nullptr, v.best, v.best_scale, v.size, sigma, gain, bright ? -1.0f : 1.0f);
+  }
 }
 
 }  // namespace
@@ -167,9 +188,9 @@ PYBIND11_MODULE(_vesselness, m) {
   m.doc() = "Fused per-pixel Frangi / Sato responses and their maximum over scales (eq. 5-8)";
   m.def("frangi_update", &frangi_update, py::arg("i_xx"), py::arg("i_xy"), py::arg("i_yy"), py::arg("sigma"),
         py::arg("blob_gain"), py::arg("structure_gain"), py::arg("bright"), py::arg("best").noconvert(),
-        py::arg("best_scale").noconvert(),
-        "Fold Frangi's response at one scale into best / best_scale (float32 C-contiguous, in place).");
+        py::arg("best_scale").noconvert(), py::arg("signs") = py::none(),
+        "Fold Frangi's response at one scale into best / best_scale (float32 C-contiguous, in place); signs: optional per-pixel polarity (+1 dark, -1 bright).");
   m.def("sato_update", &sato_update, py::arg("i_xx"), py::arg("i_xy"), py::arg("i_yy"), py::arg("sigma"),
-        py::arg("gain"), py::arg("bright"), py::arg("best").noconvert(), py::arg("best_scale").noconvert(),
-        "Fold Sato's response at one scale into best / best_scale (float32 C-contiguous, in place).");
+        py::arg("gain"), py::arg("bright"), py::arg("best").noconvert(), py::arg("best_scale").noconvert(), py::arg("signs") = py::none(),
+        "Fold Sato's response at one scale into best / best_scale (float32 C-contiguous, in place); signs: optional per-pixel polarity (+1 dark, -1 bright).");
 }

@@ -44,7 +44,7 @@ from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, check_polarity, check_sigmas, multiscale_max
+from ._hessian import HessianFilterParams, check_sigmas, multiscale_max, polarity_signs
 
 GREY_LEVELS = 255.0  # C is expressed in 8-bit grey levels
 TINY = np.float32(1e-30)
@@ -70,14 +70,15 @@ def frangi(
     c : C, the sensitivity to the structure strength S, in 8-bit grey levels.
     gamma : γ of the σ^γ derivative normalisation (eq. 5), 0 ≤ γ < 3 (the paper: 0 < γ < 3;
         0 turns normalisation off, as in scikit-image).
-    polarity : "dark" (a dark thread on a brighter background, the paper's case) or "bright".
+    polarity : "dark" (a dark thread on a brighter background, the paper's case) or "bright"; or
+        an HxW boolean array, a polarity per pixel (True: dark there), for a thread that crosses
+        backgrounds brighter and darker than itself (`suturekit.framework.imageops.local_polarity`).
     return_scale : also return the σ that gave each pixel's maximum (0 where T is 0 at all scales).
     native : compute the per-pixel response in the compiled ``_vesselness`` loop (one pass per
         scale); False runs the numpy formulas below, the reference it follows (same result to
         float32 rounding, several times slower).
     """
     sigmas = check_sigmas(sigmas)
-    polarity = check_polarity(polarity)
     if not beta > 0:
         raise ValueError(f"beta must be > 0, got {beta}")
     if not c > 0:
@@ -86,6 +87,7 @@ def frangi(
         raise ValueError(f"gamma must be in [0, 3), got {gamma}")
 
     gray = to_gray(image)
+    polarity, signs = polarity_signs(polarity, gray.shape)
     blob_gain = np.float32(-1.0 / (2.0 * beta * beta))
 
     def response_at_scale(mean: np.ndarray, radius: np.ndarray, sigma: float) -> np.ndarray:
@@ -121,9 +123,9 @@ def frangi(
     def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
         c_eff = c / (GREY_LEVELS * sigma**gamma)
         _vesselness.frangi_update(i_xx, i_xy, i_yy, sigma, float(blob_gain), -1.0 / (c_eff * c_eff),
-                                  polarity == "bright", best, best_scale)
+                                  polarity == "bright", best, best_scale, signs)
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None)
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 
@@ -153,6 +155,9 @@ class Frangi(Filter):
         return frangi(  # type: ignore[return-value]
             gray, p.sigmas, beta=p.beta, c=p.c, gamma=p.gamma, polarity=polarity, return_scale=True
         )
+
+    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.enhance(gray, dark)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
 @hookimpl

@@ -29,7 +29,7 @@ from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, check_polarity, check_sigmas, multiscale_max
+from ._hessian import HessianFilterParams, check_sigmas, multiscale_max, polarity_signs
 
 # sup of σ²·∂²(G_σ ∗ I) over images I with values in [0, 1]: the integral of (σ² G'')₊.
 STRONGEST_LINE = 2.0 * math.exp(-0.5) / math.sqrt(2.0 * math.pi)
@@ -48,14 +48,15 @@ def sato(
     ----------
     image : HxW or HxWxC array, uint8, uint16 or float in [0, 1]; colour (BGR/BGRA) is made grey.
     sigmas : the scales σᵢ in pixels, each > 0.
-    polarity : "dark" (a dark thread on a brighter background) or "bright".
+    polarity : "dark" (a dark thread on a brighter background) or "bright"; or an HxW boolean
+        array, a polarity per pixel (True: dark there).
     return_scale : also return the σ that gave each pixel's maximum (0 where it is 0 at all scales).
     native : compute the per-pixel response in the compiled ``_vesselness`` loop; False runs the
         numpy reference below (the same result to float32 rounding, slower).
     """
     sigmas = check_sigmas(sigmas)
-    polarity = check_polarity(polarity)
     gray = to_gray(image)
+    polarity, signs = polarity_signs(polarity, gray.shape)
     sign = np.float32(1.0 if polarity == "dark" else -1.0)
 
     def response_at_scale(mean: np.ndarray, radius: np.ndarray, sigma: float) -> np.ndarray:
@@ -66,9 +67,9 @@ def sato(
 
     def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
         _vesselness.sato_update(i_xx, i_xy, i_yy, sigma, sigma * sigma / STRONGEST_LINE, polarity == "bright",
-                                best, best_scale)
+                                best, best_scale, signs)
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None)
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 
@@ -85,6 +86,9 @@ class Sato(Filter):
 
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         return sato(gray, self.params.sigmas, polarity=polarity, return_scale=True)  # type: ignore[return-value]
+
+    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.enhance(gray, dark)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
 @hookimpl

@@ -75,3 +75,21 @@ def test_difference_hessian_is_exact_on_a_quadratic():
     assert np.allclose(i_xx[inner], 0.004, atol=2e-5)
     assert np.allclose(i_xy[inner], 0.001, atol=2e-5)
     assert np.allclose(i_yy[inner], -0.006, atol=2e-5)
+
+
+@pytest.mark.parametrize("name", sorted(FUNCTIONS))
+def test_per_pixel_polarity_picks_each_pixels_own(name):
+    function = FUNCTIONS[name]
+    image = textured_image()
+    dark = np.zeros(image.shape, bool)
+    dark[:, :60] = True  # the dark line at x = 40-42 lies in the dark half, the bright one crosses both
+    sigmas = (1.0, 2.0, 3.0)
+    local, local_scale = function(image, sigmas, polarity=dark, return_scale=True)
+    as_dark, scale_dark = function(image, sigmas, polarity="dark", return_scale=True)
+    as_bright, scale_bright = function(image, sigmas, polarity="bright", return_scale=True)
+    assert np.abs(local - np.where(dark, as_dark, as_bright)).max() <= 1e-6
+    assert np.array_equal(local_scale, np.where(dark, scale_dark, scale_bright))
+    reference = function(image, sigmas, polarity=dark, native=False)
+    assert np.abs(local - reference).max() <= 1e-6
+    with pytest.raises(ValueError, match="boolean array"):
+        function(image, sigmas, polarity=dark[:10])
