@@ -89,7 +89,7 @@ def _darker_or_brighter(background: float, low: float, high: float) -> str:
     return "dark" if background - low >= high - background else "bright"
 
 
-def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray, str]:
+def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bool = False):
     """A grey image in which the thread stands out as much as its colour allows, and its polarity.
 
     Luma (`to_gray`) can all but erase a coloured thread: a violet thread on a dark blue drape, a
@@ -99,11 +99,18 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray
     so it stays in [0, 1] and the thread is the bright side ("bright"). Its contrast is
     |d|² / Σ|d| ≥ the contrast in any single channel's share of luma. Grey images, a tip off the
     image or a thread of the background's own colour fall back on `to_gray` and `auto_polarity`.
+    With ``return_level`` also the thread's own grey level (its colour projected like the image;
+    None on the fallbacks), for `local_polarity`.
     """
+    gray, polarity, level = _contrast_gray(image, tip)
+    return (gray, polarity, level) if return_level else (gray, polarity)
+
+
+def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray, str, float | None]:
     image = np.asarray(image)
     if tip is None or image.ndim != 3 or image.shape[2] < 3:
         gray = to_gray(image)
-        return gray, auto_polarity(gray, tip)
+        return gray, auto_polarity(gray, tip), None
     scale = 1.0 / 65535.0 if image.dtype == np.uint16 else 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
     colour = image[:, :, :3].astype(np.float32) * np.float32(scale)
     x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
@@ -113,7 +120,7 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray
     y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
     if x0 >= x1 or y0 >= y1:
         gray = to_gray(image)
-        return gray, auto_polarity(gray, None)
+        return gray, auto_polarity(gray, None), None
     patch = cv2.GaussianBlur(colour[y0:y1, x0:x1], (0, 0), 1.0)
     yy, xx = np.mgrid[y0:y1, x0:x1]
     dist2 = (xx - x) ** 2 + (yy - y) ** 2
@@ -121,26 +128,31 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray
     ring = patch[(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
     if not (disc.size and ring.size):
         gray = to_gray(image)
-        return gray, auto_polarity(gray, tip)
+        return gray, auto_polarity(gray, tip), None
     background = np.median(ring, axis=0)
     far = np.linalg.norm(disc - background, axis=1)
     thread = disc[far >= np.percentile(far, 75.0)].mean(axis=0)
     direction = (thread - background).astype(np.float64)
     if np.abs(direction).sum() < 1e-4:  # no colour difference to use
         gray = to_gray(image)
-        return gray, auto_polarity(gray, tip)
+        return gray, auto_polarity(gray, tip), None
     weights = direction / np.abs(direction).sum()
     offset = -np.minimum(weights, 0.0).sum()
     gray = cv2.transform(colour, weights.reshape(1, 3).astype(np.float32)).reshape(height, width)
     gray += np.float32(offset)
     np.clip(gray, 0.0, 1.0, out=gray)
-    return np.ascontiguousarray(gray, dtype=np.float32), "bright"
+    level = float(np.clip(thread @ weights + offset, 0.0, 1.0))
+    return np.ascontiguousarray(gray, dtype=np.float32), "bright", level
 
 
 # The neighbourhood a thread is compared with, for a polarity per pixel: wide enough that the
 # thread itself (at most a few px wide) moves the local mean only a little.
 LOCAL_BACKGROUND_SIGMA_PX = 12.0
 _LOCAL_BACKGROUND_STEP = 4  # the local mean is smooth: computed at 1/4 resolution
+# The polarity flips only where the neighbourhood lies beyond the thread's level by this fraction
+# of the contrast at the tip: shading and texture of a background that stays on one side of the
+# thread must not flip it.
+LOCAL_FLIP_MARGIN = 0.5
 
 
 def thread_level(gray: np.ndarray, tip: np.ndarray, polarity: str) -> float | None:
@@ -163,7 +175,7 @@ def thread_level(gray: np.ndarray, tip: np.ndarray, polarity: str) -> float | No
 
 
 def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
-                   sigma_px: float = LOCAL_BACKGROUND_SIGMA_PX) -> np.ndarray | None:
+                   sigma_px: float = LOCAL_BACKGROUND_SIGMA_PX, level: float | None = None) -> np.ndarray | None:
     """A polarity per pixel, HxW bool (True: the thread would be dark there), or None (no tip
     on the image).
 
@@ -171,15 +183,38 @@ def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
     tissue and darker than a white highlight or a fat patch it crosses. So the thread's grey level
     at the tip (`thread_level`) is compared with the local mean of the image around each pixel
     (Gaussian, ``sigma_px``): where the neighbourhood is brighter than the thread, a thread there
-    would be dark. Near the tip this agrees with ``polarity``, the tip's own.
+    would be dark. Near the tip this agrees with ``polarity``, the tip's own; the polarity only
+    flips where the neighbourhood lies beyond the thread's level by `LOCAL_FLIP_MARGIN` of the
+    contrast at the tip (the ring 10-20 px around it against the level). ``level``, if known
+    (`contrast_gray` gives it from the thread's colour), replaces `thread_level`.
     """
     gray = np.asarray(gray, dtype=np.float32)
-    level = thread_level(gray, tip, polarity)
     if level is None:
+        level = thread_level(gray, tip, polarity)
+    ring = _ring(gray, tip)
+    if level is None or ring is None:
         return None
+    margin = LOCAL_FLIP_MARGIN * abs(float(np.median(ring)) - level)
     height, width = gray.shape
     step = _LOCAL_BACKGROUND_STEP if min(height, width) >= 8 * _LOCAL_BACKGROUND_STEP else 1
     small = cv2.resize(gray, (max(1, width // step), max(1, height // step)), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), sigma_px / step, borderType=cv2.BORDER_REFLECT)
     background = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
-    return background > np.float32(level)
+    if polarity == "dark":
+        return background >= np.float32(level - margin)
+    return background > np.float32(level + margin)
+
+
+def _ring(gray: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
+    """The pixels 10-20 px around the tip (the background there), or None if there are none."""
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    height, width = gray.shape
+    outer = TIP_RING_RADII[1]
+    x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
+    y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    dist2 = (xx - x) ** 2 + (yy - y) ** 2
+    ring = gray[y0:y1, x0:x1][(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+    return ring if ring.size else None

@@ -227,12 +227,13 @@ class Filter(Plugin):
         p = self.params
         polarity = p.polarity  # type: ignore[attr-defined]
         tip = inputs.get("tip")
+        level = None  # the thread's own grey level, when the colour gives it
         if p.grey == "contrast":  # type: ignore[attr-defined]
-            gray, at_tip = contrast_gray(inputs["image"], tip)
+            gray, at_tip, level = contrast_gray(inputs["image"], tip, return_level=True)
         else:
             gray = to_gray(inputs["image"])
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
-        dark = local_polarity(gray, tip, at_tip) if polarity == "local" and tip is not None else None
+        dark = local_polarity(gray, tip, at_tip, level=level) if polarity == "local" and tip is not None else None
         if dark is not None:
             ctx.log("dark", dark)
             response, scale = self.enhance_local(gray, dark)
