@@ -101,7 +101,11 @@ def longest_thread(
             continue  # the same end (within 2 px) was weighed already
         seen.add(end)
         path = way_down(end)
-        if len(path) < 2 or off_thread_fraction(path, mask, bridge_px) > max_off_thread:
+        if len(path) < 2:
+            continue
+        if best is not None and 1.1 * polyline_length(path.astype(np.float64)) - handicap <= best[0]:
+            continue  # too short to win even if all of it is thread (the refined path is shorter)
+        if off_thread_fraction(path, mask, bridge_px) > max_off_thread:
             continue
         length = thread_length(
             path, response, typical=typical, halfwidth=halfwidth, level=level, max_turn_deg=max_turn_deg,
