@@ -7,8 +7,10 @@
 seed (the shipped model's held-out set is seed 20240602, 140 scenes, 20 per scenario; it trained
 on seed 20240601). Prints precision, recall, F1 (IoU >= 0.5 of the paper's 32 px boxes at
 640x480), the median and 95th-percentile error of the chosen tip (full-resolution pixels, after
-the stereo reconciliation) per scenario, then the time per image of onnxruntime alone and of the
-whole ``detect`` (resize, standardise, run, decode, NMS) on a 1280x720 image.
+the stereo reconciliation) per scenario, then the time per image of onnxruntime alone (the CNN +
+LSTM) and of the whole ``detect`` on a rectified 1280x720 view (crop to the valid pixels, resize,
+standardise, run, decode, NMS and, unless ``--no-refine``, the refiner's two looks at each
+candidate).
 """
 from __future__ import annotations
 
@@ -18,14 +20,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+from suturekit.framework.calibration import load_calibration
 from suturekit.framework.detection import evaluate_detector
 from suturekit.framework.io import load_image
+from suturekit.framework.plugin import StageContext
+from suturekit.framework.stereo import Rectification
 from suturekit.plugins.detectors.lstm import LSTMDetector, prepare_image
 
 
-def timing(detector: LSTMDetector, image: np.ndarray, repeats: int) -> tuple[float, float]:
+def timing(detector: LSTMDetector, image: np.ndarray, ctx: StageContext | None, repeats: int) -> tuple[float, float]:
     """Median seconds of the session alone and of ``detect``."""
-    x = prepare_image(image, detector.channels)
+    x = prepare_image(image, detector.channels, detector.squashed)
     detector.session.run(None, {detector.input_name: x})  # warm-up
     session_times, detect_times = [], []
     for _ in range(repeats):
@@ -33,7 +38,7 @@ def timing(detector: LSTMDetector, image: np.ndarray, repeats: int) -> tuple[flo
         detector.session.run(None, {detector.input_name: x})
         session_times.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        detector.detect(image)
+        detector.detect(image, ctx)
         detect_times.append(time.perf_counter() - t0)
     return statistics.median(session_times), statistics.median(detect_times)
 
@@ -46,22 +51,28 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=20240602, help="generator seed for --generate")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime intra-op threads")
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--no-refine", action="store_true", help="the LSTM's candidates as they are (no refiner)")
+    parser.add_argument("--no-crop", action="store_true", help="look at the whole rectified frame, not the box of its valid pixels")
     args = parser.parse_args()
     if args.generate:
         from suturekit.framework.synth import generate_dataset
 
         generate_dataset(args.data, args.generate, args.seed, progress=True)
-    params = LSTMDetector.Params(model=args.model, threads=args.threads)
+    params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop)
     detector = LSTMDetector(params)
     result = evaluate_detector(args.data, detector, progress=True)
-    print(f"\nmodel {detector.model_path} ({detector.model_path.stat().st_size / 1e6:.2f} MB), data {args.data}")
+    refiner = f" + refiner {detector.refiner.path} ({detector.refiner.path.stat().st_size / 1e6:.2f} MB)" if detector.refiner else ""
+    print(f"\nmodel {detector.model_path} ({detector.model_path.stat().st_size / 1e6:.2f} MB){refiner}, threshold {detector.threshold}, data {args.data}")
     print(f"{'scenario':<16}{'images':>7}{'precision':>11}{'recall':>9}{'F1':>9}{'median px':>11}{'p95 px':>9}")
     for name, s in list(result["scenarios"].items()) + [("overall", result["overall"])]:
         print(f"{name:<16}{s['images']:>7}{100 * s['precision']:>10.2f}%{100 * s['recall']:>8.2f}%{100 * s['f1']:>8.2f}%"
               f"{s['median_tip_error_px']:>11.2f}{s['p95_tip_error_px']:>9.2f}")
     first = min(Path(args.data).glob("*/left.png"))
-    session_s, detect_s = timing(detector, load_image(first), args.repeats)
-    print(f"\ninference on {first} ({args.threads} thread(s)): onnxruntime {1000 * session_s:.1f} ms, "
+    rect = Rectification.from_calibration(load_calibration(first.with_name("stereo.yml")))
+    image = rect.rectify_image(load_image(first), "left")
+    ctx = StageContext(stage="detect", view="left", rng=np.random.default_rng(0), rectification=rect, image_shape=image.shape[:2])
+    session_s, detect_s = timing(detector, image, ctx, args.repeats)
+    print(f"\ninference on {first}, rectified ({args.threads} thread(s)): onnxruntime (CNN + LSTM) {1000 * session_s:.1f} ms, "
           f"detect() {1000 * detect_s:.1f} ms per image (median of {args.repeats})")
 
 

@@ -26,15 +26,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=14, metavar="E", help="epochs to train (default: 14)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the weights, data order and augmentation (default: 0)")
     p.add_argument("--resume", metavar="CKPT", help="continue from a checkpoint (its settings win; --epochs may extend)")
+    p.add_argument("--init", metavar="CKPT", help="start from the weights of this checkpoint (fine-tuning; a new schedule)")
     p.add_argument("--checkpoint", metavar="FILE", help="where the per-epoch checkpoint goes (default: OUT with suffix .ckpt)")
     p.add_argument("--batch-size", type=int, default=8, metavar="B", help="images per step (default: 8)")
-    p.add_argument("--lr", type=float, default=1e-3, metavar="LR", help="RMSprop learning rate (default: 1e-3, the paper's)")
+    p.add_argument("--lr", type=float, default=None, metavar="LR", help="RMSprop learning rate (default: 1e-3, the paper's; the refiner's Adam: 2e-3)")
     p.add_argument("--grey", action="store_true", help="train on grey images instead of BGR colour")
     p.add_argument("--no-rectified", action="store_true",
                    help="use scene views only as stored (by default each view is also used rectified, as a pipeline's detector sees it)")
     p.add_argument("--val", metavar="DIR", help="held-out scenes or labelled images scored after each epoch")
     p.add_argument("--threads", type=int, default=1, metavar="N", help="torch CPU threads (default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--refiner", action="store_true",
+                   help="train the full-resolution tip refiner instead (patches around the tips, the threads' other ends and the "
+                        "candidates of --proposals); with --val, its threshold is chosen there by the whole detector's F1")
+    p.add_argument("--proposals", metavar="MODEL", help="with --refiner: the LSTM model whose candidates it learns from (default: the bundled one)")
+    p.add_argument("--patches", type=int, default=12000, metavar="N", help="with --refiner: patches per epoch (default: 12000)")
     p.set_defaults(func=main)
 
 
@@ -45,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
         value = getattr(args, name[2:].replace("-", "_"))
         if value < low:
             raise UsageError(f"{name} must be at least {low} (got {value})")
-    if not args.lr > 0:
+    if args.lr is not None and not args.lr > 0:
         raise UsageError(f"--lr must be positive (got {args.lr})")
     if not Path(args.data).is_dir():
         raise UsageError(f"--data {args.data}: no such folder")
@@ -53,17 +59,41 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError(f"--val {args.val}: no such folder")
     if args.resume is not None and not Path(args.resume).is_file():
         raise UsageError(f"--resume {args.resume}: checkpoint not found")
+    if args.init is not None and not Path(args.init).is_file():
+        raise UsageError(f"--init {args.init}: checkpoint not found")
+    if args.init is not None and args.resume is not None:
+        raise UsageError("--init and --resume exclude each other (a resumed run keeps its own start)")
     out = Path(args.out)
     if out.suffix.lower() != ".onnx":
         raise UsageError(f"--out {out}: the model file must end in .onnx")
     if out.exists() and out.is_dir():
         raise UsageError(f"--out {out}: is a folder")
 
+    if args.refiner:
+        return _train_refiner(args, out)
     from suturekit.plugins.detectors.training import TrainConfig, train_from_folder
 
-    config = TrainConfig(epochs=args.epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr, channels=1 if args.grey else 3)
+    config = TrainConfig(epochs=args.epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr or 1e-3, channels=1 if args.grey else 3,
+                         init=str(Path(args.init).resolve()) if args.init is not None else None)
     train_from_folder(
         args.data, out, config, resume=args.resume, checkpoint=args.checkpoint, val_dir=args.val,
         threads=args.threads, rectified=not args.no_rectified, progress=not args.no_progress,
     )
+    return 0
+
+
+def _train_refiner(args: argparse.Namespace, out: Path) -> int:
+    if args.proposals is not None and not Path(args.proposals).is_file():
+        raise UsageError(f"--proposals {args.proposals}: model not found")
+    if args.patches < 128:
+        raise UsageError(f"--patches must be at least 128 (got {args.patches})")
+    from suturekit.plugins.detectors.refiner_training import (
+        RefinerConfig,
+        train_refiner_from_folder,
+    )
+
+    config = RefinerConfig(epochs=args.epochs, seed=args.seed, samples_per_epoch=args.patches, channels=1 if args.grey else 3)
+    if args.lr is not None:
+        config.lr = args.lr
+    train_refiner_from_folder(args.data, out, args.proposals, config, val_dir=args.val, threads=args.threads, progress=not args.no_progress)
     return 0

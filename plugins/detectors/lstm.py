@@ -1,20 +1,33 @@
 """The paper's learned tip detector (Section II; after Stewart et al., CVPR 2016), run with
 onnxruntime.
 
-The image is resized to 640x480 (the paper's input), converted to grey and standardised (zero
-mean, unit deviation), and a small CNN encodes it into a 20x15 grid of cells (stride 32). In
-each cell an LSTM decodes up to K tip boxes in falling confidence, each step conditioned on the
-previous one (its hidden state and the previous box fed back); a box is the 32 px label box of
-the tip at 640x480, so a step gives a confidence and the tip's position. Decoding in a cell
-stops at the first step below the confidence threshold. Candidates of all cells are merged by
-non-maximum suppression (within ``nms_radius_px`` at 640x480) and mapped back to the pixels of
-the image given. The model is trained with the Hungarian loss of eq. 1 (see
+On a rectified view (a pipeline's detector input) only the box around the pixels that show the
+original image is looked at (`content_window`): on a converging rig the rest of the frame is
+replicated border, and resizing the whole frame would halve the thread's resolution again.
+The image is resized to 640x480 (the paper's input), kept in BGR colour (grey images are
+repeated into three channels; a model trained with ``--grey`` takes grey), standardised (zero
+mean, unit deviation over the image, then squashed into (-4, 4)), and a small CNN encodes it
+into a 20x15 grid of cells (stride 32). In each cell an LSTM decodes up to K = 3 tip boxes in
+falling confidence, each step conditioned on the previous one (its hidden state and the
+previous box fed back); a box is the 32 px label box of the tip at 640x480, so a step gives a
+confidence and the tip's position, which a rezoom step refines from the fine feature maps
+around it (TensorBox's refinement). Decoding in a cell stops at the first step below the
+confidence threshold. Candidates of all cells are merged by non-maximum suppression (within
+``nms_radius_px`` at 640x480), best first, and mapped back to the pixels of the image given.
+The final choice among them (``refine``, on by default): each candidate is looked at again in a
+full-resolution patch by a small CNN (`suturekit.plugins.detectors.refiner`) that tells the
+free end from the thread's other end and from clutter and puts the tip to a pixel; its
+probability is the candidate's confidence and the threshold applies to it (the LSTM's own
+decoding then stops at ``proposal_threshold``).
+The model is trained with the Hungarian loss of eq. 1 (see
 `suturekit.plugins.detectors.training`, which needs the ``[train]`` extra); this module needs only
-numpy, OpenCV and onnxruntime, never torch.
+numpy, OpenCV and onnxruntime, never torch. The bundled model and how it was made:
+``MODEL_CARD.md`` beside this file.
 
-The ONNX model takes ``image`` (B, C, 480, 640) float32 (the standardised image, `prepare_image`)
-and gives ``confidence`` (B, K, 15, 20) in [0, 1] and ``position`` (B, K, 15, 20, 2), the tip
-(x, y) in 640x480 pixels, for each decoding step of each cell.
+The ONNX model takes ``image`` (B, C, 480, 640) float32 (`prepare_image`) and gives
+``confidence`` (B, K, 15, 20) in [0, 1] and ``position`` (B, K, 15, 20, 2), the tip (x, y) in
+640x480 pixels, for each decoding step of each cell. Its metadata holds the format name and
+the confidence threshold chosen on validation data when it was trained.
 """
 from __future__ import annotations
 
@@ -34,6 +47,8 @@ INPUT_SIZE = (640, 480)  # (width, height) the model sees, the paper's
 CELL_PX = 32  # grid stride at INPUT_SIZE
 GRID_SHAPE = (INPUT_SIZE[1] // CELL_PX, INPUT_SIZE[0] // CELL_PX)  # (rows, cols) = (15, 20)
 MIN_STD = 0.02  # standardisation floor: a flat image is not blown up into noise
+SQUASH = 4.0  # standardised values are squashed into (-4, 4): a dark thread on a plain light board
+# lies some 15 deviations below the mean, on tissue 3; the network should not see the difference
 BUNDLED_MODEL = Path(__file__).with_name("lstm.onnx")
 MODEL_FORMAT = "suturekit.lstm-tip/1"
 DEFAULT_THRESHOLD = 0.5
@@ -67,20 +82,28 @@ def resize_to_input(image: np.ndarray) -> np.ndarray:
     return cv2.resize(image, INPUT_SIZE, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
 
-def standardize(image: np.ndarray) -> np.ndarray:
+def standardize(image: np.ndarray, mean: float | None = None, std: float | None = None, squashed: bool = True) -> np.ndarray:
     """float32 HxW or HxWxC in [0, 1] → (C, H, W) with zero mean and unit deviation over the
-    whole image (the deviation floored at ``MIN_STD``), so exposure and gain do not matter."""
+    whole image (the deviation floored at ``MIN_STD``; ``mean`` and ``std`` if given), so exposure
+    and gain do not matter, then (``squashed``) squashed smoothly into (-SQUASH, SQUASH) (`squash`).
+    Models from before the squash (no ``input.squash`` in their metadata) take it unsquashed."""
     image = np.asarray(image, np.float32)
     if image.ndim == 2:
         image = image[:, :, None]
-    mean = float(image.mean())
-    std = max(float(image.std()), MIN_STD)
-    return np.ascontiguousarray(((image - mean) / std).transpose(2, 0, 1), dtype=np.float32)
+    mean = float(image.mean()) if mean is None else mean
+    std = max(float(image.std()) if std is None else std, MIN_STD)
+    z = (image - np.float32(mean)) / np.float32(std)
+    return np.ascontiguousarray((squash(z) if squashed else z).transpose(2, 0, 1), dtype=np.float32)
 
 
-def prepare_image(image: np.ndarray, channels: int = 1) -> np.ndarray:
+def squash(x: np.ndarray) -> np.ndarray:
+    """``SQUASH * tanh(x / SQUASH)``: the identity near 0, bounded far out."""
+    return np.float32(SQUASH) * np.tanh(x * np.float32(1.0 / SQUASH))
+
+
+def prepare_image(image: np.ndarray, channels: int = 1, squashed: bool = True) -> np.ndarray:
     """The model's input (1, C, 480, 640) float32 for an image of any size and type."""
-    return standardize(resize_to_input(image_to_float(image, channels)))[None]
+    return standardize(resize_to_input(image_to_float(image, channels)), squashed=squashed)[None]
 
 
 def to_input_pixels(points: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -96,6 +119,23 @@ def from_input_pixels(points: np.ndarray, image_size: tuple[int, int]) -> np.nda
     points = np.asarray(points, np.float64).reshape(-1, 2)
     scale = np.array([image_size[0] / INPUT_SIZE[0], image_size[1] / INPUT_SIZE[1]])
     return (points + 0.5) * scale - 0.5
+
+
+def content_window(valid: np.ndarray, pad: int = 8) -> tuple[int, int, int, int]:
+    """The box (x0, y0, x1, y1), ``x1``/``y1`` exclusive, around the True pixels of ``valid``
+    (HxW bool), grown by ``pad`` px and clipped to the image; the whole image when none is True.
+
+    A rectified view of a converging rig shows the original image in about half of its frame,
+    the rest being the replicated border (`suturekit.framework.stereo`); the detector looks at
+    this box only, so the thread keeps about the resolution it has in the original image and
+    the border's streaks are not taken for threads.
+    """
+    valid = np.asarray(valid, bool)
+    h, w = valid.shape[:2]
+    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if len(rows) == 0:
+        return 0, 0, w, h
+    return (max(0, int(cols[0]) - pad), max(0, int(rows[0]) - pad), min(w, int(cols[-1]) + 1 + pad), min(h, int(rows[-1]) + 1 + pad))
 
 
 def decode_cells(confidence: np.ndarray, position: np.ndarray, threshold: float) -> np.ndarray:
@@ -129,6 +169,19 @@ def suppress_nearby(candidates: np.ndarray, radius: float, limit: int | None = N
     return candidates[kept]
 
 
+def one_tip_posterior(probability: np.ndarray) -> np.ndarray:
+    """Each candidate's probability of being THE tip when at most one of them is.
+
+    With independent probabilities p_i that each candidate is a tip, and the knowledge that a view
+    shows one free end (the contract's one thread), candidate i is the tip with probability
+    o_i / (1 + sum_j o_j), o_i = p_i / (1 - p_i): a second, nearly as likely candidate (the other
+    end, a distractor) lowers the confidence of both. The order is kept.
+    """
+    p = np.clip(np.asarray(probability, np.float64), 0.0, 1.0 - 1e-9)
+    odds = p / (1.0 - p)
+    return odds / (1.0 + odds.sum())
+
+
 # --------------------------------------------------------------------------------------- plugin
 def average_with_mirror(confidence: np.ndarray, position: np.ndarray, mirrored_confidence: np.ndarray,
                         mirrored_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -150,11 +203,23 @@ class LSTMParams(DetectorParams):
     model: str | None = Field(None, description="path to the ONNX model; None: the bundled plugins/detectors/lstm.onnx")
     threshold: float | None = Field(
         None, gt=0, lt=1,
-        description="confidence that ends a cell's decoding; candidates below are dropped (None: the model's own, chosen on held-out data when it was trained, else 0.5)",
+        description="candidates below this confidence are dropped; without refine it also ends a cell's decoding (None: the model's own - the refiner's with refine - chosen on validation data when it was trained, else 0.5)",
     )
     max_candidates: int = Field(5, ge=1, le=100, description="at most this many candidates, best first")
     nms_radius_px: float = Field(16.0, ge=0, description="candidates closer than this (at 640x480) merge into the best one")
     fallback: bool = Field(True, description="when nothing reaches the threshold, give the single most confident box anyway")
+    crop_to_valid: bool = Field(
+        True, description="on a rectified view, look only at the box around its valid pixels (the original image), not the replicated border",
+    )
+    refine: bool = Field(
+        True, description="look at each candidate again in a full-resolution patch (the refiner) for the final choice and position",
+    )
+    refiner_model: str | None = Field(None, description="path to the ONNX refiner; None: the bundled plugins/detectors/lstm_refiner.onnx")
+    proposal_threshold: float = Field(0.05, gt=0, lt=1, description="with refine: the LSTM confidence that ends a cell's decoding")
+    proposals: int = Field(8, ge=1, le=100, description="with refine: at most this many LSTM candidates go to the refiner")
+    one_tip: bool = Field(
+        True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
+    )
     flip_average: bool = Field(False, description="also run on the mirrored image and average (twice the time)")
     threads: int = Field(1, ge=1, le=16, description="onnxruntime intra-op threads")
 
@@ -171,12 +236,19 @@ class LSTMDetector(Detector):
         self.model_path = path
         self.session, self.channels, self.metadata = load_session(path, self.params.threads)
         self.input_name = self.session.get_inputs()[0].name
-        self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(self.metadata)
+        self.squashed = "input.squash" in self.metadata
+        self.refiner = None
+        if self.params.refine:
+            from .refiner import TipRefiner
+
+            self.refiner = TipRefiner(self.params.refiner_model, self.params.threads)
+        own = self.refiner.metadata if self.refiner is not None else self.metadata
+        self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
     def predict(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480);
         with ``flip_average``, averaged with those of the mirrored image (`average_with_mirror`)."""
-        x = prepare_image(image, self.channels)
+        x = prepare_image(image, self.channels, self.squashed)
         if not self.params.flip_average:
             confidence, position = self.session.run(None, {self.input_name: x})
             return confidence[0], position[0]
@@ -186,13 +258,34 @@ class LSTMDetector(Detector):
     def detect(self, image: np.ndarray, ctx: StageContext | None = None) -> np.ndarray:
         p = self.params
         image = np.asarray(image)
+        x0, y0 = 0, 0
+        if p.crop_to_valid and ctx is not None and ctx.rectification is not None and ctx.view in ("left", "right"):
+            valid = ctx.rectification.valid_mask(ctx.view, margin=0)
+            if valid.shape == image.shape[:2]:
+                x0, y0, x1, y1 = content_window(valid)
+                image = image[y0:y1, x0:x1]
         size = (image.shape[1], image.shape[0])
         confidence, position = self.predict(image)
-        cand = decode_cells(confidence, position, self.threshold)
-        if len(cand) == 0 and p.fallback:
-            cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
-        cand = suppress_nearby(cand, p.nms_radius_px, p.max_candidates)
-        cand[:, :2] = from_input_pixels(cand[:, :2], size)
+        if self.refiner is None:
+            cand = decode_cells(confidence, position, self.threshold)
+            if len(cand) == 0 and p.fallback:
+                cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
+            cand = suppress_nearby(cand, p.nms_radius_px, p.max_candidates)
+            cand[:, :2] = from_input_pixels(cand[:, :2], size)
+        else:
+            cand = decode_cells(confidence, position, p.proposal_threshold)
+            if len(cand) == 0:
+                cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
+            cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
+            cand[:, :2] = from_input_pixels(cand[:, :2], size)
+            cand = self.refiner.refine(image_to_float(image, self.refiner.channels), cand)
+            # two proposals refined onto the same tip are one candidate
+            cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])
+            if p.one_tip:
+                cand[:, 2] = one_tip_posterior(cand[:, 2])
+            kept = cand[cand[:, 2] >= self.threshold]
+            cand = (kept if len(kept) or not p.fallback else cand[:1])[: p.max_candidates]
+        cand[:, :2] += (x0, y0)
         if ctx is not None:
             ctx.log("cells_confidence", confidence.max(axis=0).astype(np.float32))
         return cand

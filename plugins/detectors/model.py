@@ -83,6 +83,7 @@ class Rezoom(nn.Module):
         self.reduce = nn.ModuleList(nn.Conv2d(c, reduced, 1) for c in map_channels)
         channels = reduced * len(map_channels)
         ticks = (torch.arange(grid, dtype=torch.float32) - (grid - 1) / 2) * spacing_px
+        self.reach_px = float(ticks[-1]) + spacing_px
         gy, gx = torch.meshgrid(ticks, ticks, indexing="ij")
         self.register_buffer("lattice", torch.stack([gx, gy], dim=-1).reshape(1, 1, grid * grid, 2))
         self.mlp = nn.Sequential(nn.Linear(channels * grid * grid + 1, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 3))
@@ -102,7 +103,9 @@ class Rezoom(nn.Module):
                            for reduce, m in zip(self.reduce, maps)], dim=1)  # (B, C, P, S)
         feats = feats.permute(0, 2, 1, 3).reshape(b, p, -1)
         out = self.mlp(torch.cat([feats, logits.detach()[:, :, None]], dim=2))
-        return out[:, :, 0], out[:, :, 1:] / CELL_PX
+        # a correction beyond the sampled lattice would be a guess: bounded to its reach
+        reach = self.reach_px
+        return out[:, :, 0], reach * torch.tanh(out[:, :, 1:] / reach) / CELL_PX
 
 
 class TipDecoder(nn.Module):
@@ -185,3 +188,29 @@ class ExportedTipNet(nn.Module):
         logits, offsets, _, _ = self.net(image)
         return torch.sigmoid(logits), (offsets + self.centres) * CELL_PX - 0.5
 
+
+
+class TipPatchNet(nn.Module):
+    """The refiner's CNN (`suturekit.plugins.detectors.refiner`): a full-resolution patch
+    (B, C, 64, 64) → the logit that the free end lies at its centre (B,) and the tip's offset
+    from the centre in pixels (B, 2), bounded to ``reach_px``.
+
+    The first layer keeps full resolution: what tells the free end from the end entering the
+    tissue is a tail one or two pixels wide."""
+
+    def __init__(self, in_channels: int = 3, reach_px: float = 24.0) -> None:
+        super().__init__()
+        self.config = {"in_channels": in_channels, "reach_px": reach_px}
+        self.reach_px = float(reach_px)
+        self.features = nn.Sequential(
+            conv_block(in_channels, 16),  # 64 x 64
+            conv_block(16, 32, 2),  # 32
+            conv_block(32, 48, 2), conv_block(48, 48),  # 16
+            conv_block(48, 96, 2),  # 8
+            conv_block(96, 128, 2),  # 4
+        )
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(128 * 16, 128), nn.ReLU(inplace=True), nn.Linear(128, 3))
+
+    def forward(self, patch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.head(self.features(patch))
+        return out[:, 0], self.reach_px * torch.tanh(out[:, 1:] / self.reach_px)

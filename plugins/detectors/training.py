@@ -12,6 +12,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,8 +29,9 @@ from .lstm import (
     CELL_PX,
     GRID_SHAPE,
     INPUT_SIZE,
-    MIN_STD,
     MODEL_FORMAT,
+    SQUASH,
+    content_window,
     image_to_float,
     resize_to_input,
     standardize,
@@ -38,6 +40,7 @@ from .lstm import (
 from .model import ExportedTipNet, TipNet
 
 OPSET = 17
+VAL_EVERY = 5  # epochs between scorings of --val
 
 
 # ------------------------------------------------------------------------------------------ data
@@ -68,10 +71,10 @@ def load_tip_images(labelled: Sequence[LabelledImage], channels: int = 1, progre
         items = tqdm(labelled, desc="load", unit="img", leave=False)
     for i, item in enumerate(items):
         raw = load_image(item.path, "training")
-        size = (raw.shape[1], raw.shape[0])
         item_tips, item_negatives = item.tips, item.negatives
         if item.rectify is not None:
             raw, item_tips, item_negatives = _rectified(raw, item_tips, item_negatives, *item.rectify)
+        size = (raw.shape[1], raw.shape[0])
         small = resize_to_input(image_to_float(raw, channels))
         images[i] = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)
         tips.append(to_input_pixels(item_tips, size))
@@ -139,13 +142,16 @@ def crop_window(tips: np.ndarray, crop: tuple[int, int], rng: np.random.Generato
 
 def _rectified(image: np.ndarray, tips: np.ndarray, negatives: np.ndarray, calibration: Path,
                view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The image rectified as the pipeline does, and its points mapped into it."""
+    """The image rectified as the pipeline does, cut to the box the detector looks at
+    (`content_window`), and its points mapped into it."""
     from suturekit.framework.calibration import load_calibration
     from suturekit.framework.stereo import Rectification
 
     rect = Rectification.from_calibration(load_calibration(calibration), image_size=(image.shape[1], image.shape[0]))
-    mapped = [rect.to_rect(p, view) if len(p) else p for p in (tips, negatives)]
-    return rect.rectify_image(image, view), mapped[0], mapped[1]
+    # cut to the valid pixels' box, as the detector does (`content_window`)
+    x0, y0, x1, y1 = content_window(rect.valid_mask(view, margin=0))
+    mapped = [rect.to_rect(p, view) - (x0, y0) if len(p) else p for p in (tips, negatives)]
+    return rect.rectify_image(image, view)[y0:y1, x0:x1], mapped[0], mapped[1]
 
 
 def augment(
@@ -338,6 +344,7 @@ class TrainConfig:
     full_epochs: int = 1  # ... except in the last epochs, on whole images
     tip_crop_fraction: float = 0.5  # share of crops placed to contain a tip
     negative_crop_fraction: float = 0.3  # share placed to contain a hard negative (the thread's entry)
+    init: str | None = None  # start from this checkpoint's weights (fine-tuning), not from random ones
     weights: LossWeights = field(default_factory=LossWeights)
 
     def to_dict(self) -> dict[str, Any]:
@@ -375,9 +382,7 @@ def make_batch(data: TipImages, indices: Sequence[int], seed: int, epoch: int, a
             negatives = data.negatives[i] if data.negatives is not None else None
             x, t, (mean, std) = augment(data.images[i], data.tips[i], np.random.default_rng([seed, epoch, int(i)]), crop,
                                         tip_fraction, negatives, negative_fraction)
-            x = (x - np.float32(mean)) / np.float32(max(std, MIN_STD))
-            x = x[:, :, None] if x.ndim == 2 else x
-            images.append(np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32))
+            images.append(standardize(x, mean, std))
         else:
             images.append(standardize(data.images[i].astype(np.float32) / 255.0))
             t = data.tips[i]
@@ -439,7 +444,9 @@ def train(
         epochs = config.epochs
         config = TrainConfig.from_dict(state["config"])
         config.epochs = max(epochs, state["epoch"])
-    net = build_model(config)
+    net = build_model(config).to(memory_format=torch.channels_last)
+    if resume is None and config.init is not None:
+        net.load_state_dict(load_checkpoint(Path(config.init))["model"])
     optimizer = torch.optim.RMSprop(net.parameters(), lr=config.lr, alpha=0.99, eps=1e-6)
     if resume is not None:
         net.load_state_dict(state["model"])
@@ -451,6 +458,7 @@ def train(
     per_epoch = max(1, math.ceil(len(data) / config.batch_size))
     total = per_epoch * config.epochs
     last = config.epochs if until_epoch is None else min(config.epochs, until_epoch)
+    prefetcher = ThreadPoolExecutor(max_workers=1)
     for epoch in range(start_epoch, last):
         net.train()
         order = np.random.default_rng([config.seed, epoch]).permutation(len(data))
@@ -462,13 +470,23 @@ def train(
             from tqdm import tqdm
 
             bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", leave=True)
+        cropped = config.crop is not None and epoch < config.epochs - config.full_epochs
+
+        def prepare(indices: np.ndarray, epoch: int = epoch, cropped: bool = cropped) -> tuple[torch.Tensor, list[np.ndarray]]:
+            return make_batch(data, indices, config.seed, epoch, crop=config.crop if cropped else None,
+                              tip_fraction=config.tip_crop_fraction, negative_fraction=config.negative_crop_fraction)
+
+        # The next batch is augmented on a second thread while this one trains (OpenCV and
+        # numpy release the GIL); each batch's randomness depends on (seed, epoch, image) only.
+        pending = prefetcher.submit(prepare, batches[0])
         for b, indices in enumerate(bar):
             step = epoch * per_epoch + b
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate(config, step, total)
-            cropped = config.crop is not None and epoch < config.epochs - config.full_epochs
-            images, tips = make_batch(data, indices, config.seed, epoch, crop=config.crop if cropped else None,
-                                      tip_fraction=config.tip_crop_fraction, negative_fraction=config.negative_crop_fraction)
+            images, tips = pending.result()
+            images = images.contiguous(memory_format=torch.channels_last)  # faster convolutions on CPU
+            if b + 1 < len(batches):
+                pending = prefetcher.submit(prepare, batches[b + 1])
             logits, offsets, coarse_logits, coarse = net(images)
             loss, parts = hungarian_loss(logits, offsets, tips, config.weights, coarse, coarse_logits)
             optimizer.zero_grad(set_to_none=True)
@@ -487,6 +505,7 @@ def train(
             on_epoch(epoch + 1, net, record)
         if checkpoint is not None:
             save_checkpoint(checkpoint, net, optimizer, epoch + 1, config, {"history": history})
+    prefetcher.shutdown()
     net.eval()
     return net, {"config": config.to_dict(), "history": history}
 
@@ -512,7 +531,7 @@ def export_onnx(net: TipNet, path: str | os.PathLike, metadata: dict[str, Any] |
             dynamic_axes={"image": {0: "batch"}, "confidence": {0: "batch"}, "position": {0: "batch"}}, dynamo=False,
         )
     model = onnx.load(str(tmp))
-    meta = {"format": MODEL_FORMAT, **{k: str(v) for k, v in (metadata or {}).items()}}
+    meta = {"format": MODEL_FORMAT, "input.squash": str(SQUASH), **{k: str(v) for k, v in (metadata or {}).items()}}
     meta.update({f"model.{k}": str(v) for k, v in net.config.items()})
     for key, value in sorted(meta.items()):
         entry = model.metadata_props.add()
@@ -612,7 +631,7 @@ def train_from_folder(
 
     def on_epoch(epoch: int, net: TipNet, record: dict[str, float]) -> None:
         line = f"epoch {epoch}: loss {record['loss']:.4f} (position {record['position']:.4f}, confidence {record['confidence']:.4f}) in {record['seconds']:.0f} s"
-        if val is not None:
+        if val is not None and (epoch % VAL_EVERY == 0 or epoch == config.epochs):
             scores = score_images(net, val)["overall"]
             record.update(val_f1=scores["f1"], val_tip_error_px=scores["median_tip_error_px"])
             line += f"; val F1 {100 * scores['f1']:.2f} %, median tip error {scores['median_tip_error_px']:.2f} px"

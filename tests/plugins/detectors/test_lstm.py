@@ -60,7 +60,9 @@ def test_prepare_image_types_and_standardisation():
     bgr8 = rng.integers(0, 256, (720, 1280, 3), dtype=np.uint8)
     x = prepare_image(bgr8, channels=3)
     assert x.shape == (1, 3, 480, 640) and x.dtype == np.float32
-    assert abs(float(x.mean())) < 1e-4 and float(x.std()) == pytest.approx(1.0, abs=1e-3)
+    assert np.abs(x).max() < lstm.SQUASH
+    unsquashed = np.arctanh(x / lstm.SQUASH) * lstm.SQUASH
+    assert abs(float(unsquashed.mean())) < 1e-3 and float(unsquashed.std()) == pytest.approx(1.0, abs=1e-3)
     x16 = prepare_image(bgr8.astype(np.uint16) * 257, channels=3)
     assert np.abs(x16 - x).max() < 1e-3
     grey = prepare_image(bgr8[:, :, 0], channels=3)
@@ -127,28 +129,28 @@ def detector():
 
 
 def test_bundled_model_finds_the_tip(synth_scenes, detector):
-    # The bundled model is below the project's target (held-out F1 65 %, MODEL_CARD.md): it finds
-    # the tip in the porcine scene and misses it in the light one. Hold it to that, not more.
-    hits = []
+    # The bundled detector (LSTM + refiner) on two unseen scenes, given the original (not
+    # rectified) views: it puts the tip of both porcine views to about a pixel, confidently,
+    # and misses the light board's right view (MODEL_CARD.md has its held-out numbers). Hold it
+    # to that, not more.
+    errors, confident = [], []
     for scene in synth_scenes:
         for view in ("left", "right"):
             image = getattr(scene, view)
             cand = detector.detect(image, _ctx(view, image.shape[:2]))
             truth = np.asarray(scene.truth[view]["tip_px"])
             assert cand.shape[1] == 3 and np.all(np.diff(cand[:, 2]) <= 0)
-            error = np.hypot(*(cand[0, :2] - truth))
-            hits.append(error < 6.0)
-            if not hits[-1]:
-                continue
-            # a 16-bit version of the same image gives the same tip (the model is trained on
-            # colour; grey input is not reliable with it, see MODEL_CARD.md)
+            errors.append(float(np.hypot(*(cand[0, :2] - truth))))
+            confident.append(bool(cand[0, 2] >= detector.threshold))
+            # a 16-bit version of the same image gives the same tip
             wide = detector.detect(image.astype(np.uint16) * 257, _ctx(view))
             assert np.hypot(*(wide[0, :2] - cand[0, :2])) < 1.0
-    assert sum(hits) >= 2, hits
+    assert errors[2] < 2.0 and errors[3] < 2.0 and confident[2] and confident[3], (errors, confident)
+    assert sum(e < 6.0 for e in errors) >= 3, errors
 
 
 def test_flip_average_is_mirror_symmetric(synth_scenes):
-    detector = LSTMDetector(LSTMDetector.Params(flip_average=True, threshold=0.05))
+    detector = LSTMDetector(LSTMDetector.Params(flip_average=True, threshold=0.05, refine=False))  # the LSTM alone is mirrored
     image = synth_scenes[1].left
     cand = detector.detect(image, _ctx())
     mirrored = detector.detect(np.ascontiguousarray(image[:, ::-1]), _ctx())
@@ -157,9 +159,12 @@ def test_flip_average_is_mirror_symmetric(synth_scenes):
     assert np.allclose(cand[0], mirrored[0], atol=0.05)
 
 
-def test_candidates_are_in_the_given_image_pixels(synth_scenes, detector):
+def test_candidates_are_in_the_given_image_pixels(synth_scenes):
     import cv2
 
+    # the LSTM's candidates (the refiner looks at the image's own pixels, so its second look
+    # differs between sizes; its mapping is the patch centre, tested in test_refiner.py)
+    detector = LSTMDetector(LSTMDetector.Params(refine=False))
     image = synth_scenes[0].left
     half = cv2.resize(image, (640, 360), interpolation=cv2.INTER_AREA)
     full = detector.detect(image, _ctx())[0, :2]
@@ -191,7 +196,7 @@ def _cells(*boxes):
 
 
 def test_reconcile_picks_the_candidates_on_one_rectified_row():
-    detector = _Scripted()
+    detector = _Scripted(LSTMDetector.Params(refine=False))
     # Best-scoring candidates are on different rows; the second-best pair shares row 300.
     detector.script = {
         "left": _cells((3, 10, 330.0, 100.0, 0.95), (9, 12, 400.0, 300.0, 0.80)),
@@ -207,16 +212,52 @@ def test_reconcile_picks_the_candidates_on_one_rectified_row():
 
 
 def test_fallback_and_threshold():
-    detector = _Scripted()
+    detector = _Scripted(LSTMDetector.Params(refine=False))
     detector.script = {"left": _cells((3, 10, 330.0, 100.0, 0.3))}
     image = np.zeros((480, 640), np.uint8)
     assert detector.detect(image, _ctx())[:, :2].tolist() == [[330.0, 100.0]]
-    strict = _Scripted(LSTMDetector.Params(fallback=False))
+    strict = _Scripted(LSTMDetector.Params(fallback=False, refine=False))
     strict.script = detector.script
     from suturekit.framework.errors import ReconstructionError
 
     with pytest.raises(ReconstructionError, match="no tip candidate"):
         strict.run({"image": image}, _ctx())
+
+
+def test_content_window_is_the_valid_box_padded():
+    valid = np.zeros((100, 200), bool)
+    valid[20:61, 50:151] = True
+    assert lstm.content_window(valid, pad=8) == (42, 12, 159, 69)
+    assert lstm.content_window(valid, pad=30) == (20, 0, 181, 91)  # clipped to the image
+    assert lstm.content_window(np.zeros((100, 200), bool)) == (0, 0, 200, 100)
+
+
+class _Rect:
+    """A rectification stand-in: only its valid pixels."""
+
+    def __init__(self, valid):
+        self.valid = valid
+
+    def valid_mask(self, view, margin=2):
+        return self.valid
+
+
+def test_detect_looks_at_the_valid_box_only():
+    detector = _Scripted(LSTMDetector.Params(refine=False))
+    detector.script = {"left": _cells((3, 10, 319.5, 239.5, 0.9))}  # the middle of the 640x480 input
+    image = np.zeros((720, 1280, 3), np.uint8)
+    valid = np.zeros((720, 1280), bool)
+    valid[108:613, 300:1100] = True  # the box (292, 100)-(1108, 621) with the padding
+    ctx = StageContext(stage="detect", view="left", rng=np.random.default_rng(0), rectification=_Rect(valid), image_shape=(720, 1280))
+    seen = []
+    detector.predict = lambda im: (seen.append(im.shape), detector.script["left"])[1]
+    cand = detector.detect(image, ctx)
+    assert seen == [(521, 816, 3)]
+    assert np.allclose(cand[0, :2], [292 + 816 / 2 - 0.5, 100 + 521 / 2 - 0.5])
+    off = LSTMDetector.Params(refine=False, crop_to_valid=False)
+    whole = _Scripted(off)
+    whole.script = detector.script
+    assert np.allclose(whole.detect(image, ctx)[0, :2], [639.5, 359.5])
 
 
 def test_plugin_runs_without_torch(tmp_path):
@@ -239,8 +280,13 @@ def test_plugin_runs_without_torch(tmp_path):
 
 
 def test_bundled_model_is_small_and_documented():
-    assert BUNDLED_MODEL.is_file()
-    assert BUNDLED_MODEL.stat().st_size <= 10 * 1024 * 1024
+    from suturekit.plugins.detectors.refiner import BUNDLED_REFINER, REFINER_FORMAT, TipRefiner
+
+    assert BUNDLED_MODEL.is_file() and BUNDLED_REFINER.is_file()
+    assert BUNDLED_MODEL.stat().st_size + BUNDLED_REFINER.stat().st_size <= 10 * 1024 * 1024
+    refiner = TipRefiner()
+    assert refiner.metadata["format"] == REFINER_FORMAT and 0 < float(refiner.metadata["threshold"]) < 1
+    assert LSTMDetector().threshold == pytest.approx(float(refiner.metadata["threshold"]))
     card = BUNDLED_MODEL.with_name("MODEL_CARD.md").read_text()
     assert "suturekit train" in card
     _, channels, metadata = lstm.load_session(BUNDLED_MODEL)
