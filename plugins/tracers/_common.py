@@ -182,16 +182,50 @@ def valid_region(rectification: Any, view: str | None, shape: tuple[int, int], m
     return valid if valid.shape == tuple(shape) else None
 
 
+# The tracers read the images only where the front arrived and within this far of it (the RoI,
+# the profiles across the thread): they run on that window of the images.
+REACH_BEYOND_FRONT_PX = 48
+
+
+def reached_window(time: np.ndarray, tip: np.ndarray, margin: int = REACH_BEYOND_FRONT_PX) -> tuple[slice, slice]:
+    """Rows and columns of the bounding box of the finite arrival times (and the tip), grown
+    by ``margin`` and clipped to the image. An early-stopped march (the solvers' default) leaves
+    most of a large image unreached; working on the window makes the tracer's whole-image steps
+    (components, peaks, remaps) cost what the thread does."""
+    height, width = time.shape
+    rows = np.flatnonzero(np.isfinite(time).any(axis=1))
+    if len(rows) == 0:
+        return slice(0, height), slice(0, width)
+    cols = np.flatnonzero(np.isfinite(time[rows[0]:rows[-1] + 1]).any(axis=0))
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    y0 = max(0, min(int(rows[0]), int(np.floor(y))) - margin)
+    y1 = min(height, max(int(rows[-1]), int(np.ceil(y))) + margin + 1)
+    x0 = max(0, min(int(cols[0]), int(np.floor(x))) - margin)
+    x1 = min(width, max(int(cols[-1]), int(np.ceil(x))) + margin + 1)
+    return slice(y0, y1), slice(x0, x1)
+
+
 def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
     """The plugin adapter: call a pure trace function, turn its failures into stage errors. With
-    a rectification in the context, the mask is cut to the valid (non-replicated) pixels."""
-    valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), np.shape(inputs["time"]))
+    a rectification in the context, the mask is cut to the valid (non-replicated) pixels. The
+    function runs on the window of the images that the front reached (`reached_window`); its
+    points are shifted back to the whole image's pixels."""
+    time = np.asarray(inputs["time"])
+    valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
+    tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
+    rows, cols = reached_window(time, tip)
+    offset = np.array([cols.start, rows.start], dtype=np.float64)
+    window = (rows, cols)
     try:
         trace = trace_fn(
-            inputs["time"], inputs["response"], inputs["mask"], inputs["tip"], valid=valid, **params.model_dump()
+            time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
+            valid=None if valid is None else valid[window], **params.model_dump()
         )
     except ReconstructionError as exc:
         raise ReconstructionError(exc.reason, stage=ctx.stage, view=ctx.view or "") from None
+    if offset.any():
+        trace = Trace(*(np.asarray(a, dtype=np.float64) + offset if np.size(a) else a
+                        for a in (trace.centerline, trace.end, trace.turning_point, trace.contour, trace.front)))
     if len(trace.front):
         ctx.log("front", trace.front)
     return {

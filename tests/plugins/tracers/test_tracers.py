@@ -254,3 +254,27 @@ def test_valid_region_cuts_off_a_replicated_border_streak(name):
     assert cut.end[0] < 71.5
     whole = TRACE_FUNCTIONS[name](time, response, mask, thread[0])
     assert whole.end[0] > 110
+
+
+@pytest.mark.parametrize("name", TRACE_FUNCTIONS)
+def test_plugin_runs_on_the_reached_window(name, u_scene):
+    """The plugin traces on the window the front reached and shifts the points back: the same
+    thread as the pure function on the whole image, placed far from the image's origin."""
+    from suturekit.plugins.tracers._common import reached_window
+
+    curve, time, response, mask = u_scene
+    big_time = np.full((300, 260), np.inf)
+    big_time[150:250, 170:220] = time
+    big_response = np.zeros((300, 260), np.float32)
+    big_response[150:250, 170:220] = response
+    big_mask = big_response > 0.2
+    tip = curve[0] + [170.0, 150.0]
+    rows, cols = reached_window(big_time, tip, margin=10)
+    assert (rows.start, rows.stop, cols.start, cols.stop) == (140, 260, 160, 230)
+    whole = TRACE_FUNCTIONS[name](big_time, big_response, big_mask, tip)
+    ctx = StageContext(stage="trace", view="left", rng=np.random.default_rng(0))
+    plugin = PLUGINS[name](PLUGINS[name].Params(**CAPSULE))
+    out = plugin.run({"time": big_time, "response": big_response, "mask": big_mask, "tip": tip}, ctx)
+    assert out["centerline"].shape == whole.centerline.shape
+    assert np.abs(out["centerline"] - whole.centerline).max() < 1e-3
+    assert np.abs(out["end"] - whole.end).max() < 1e-3
