@@ -217,6 +217,10 @@ class LSTMParams(DetectorParams):
     refiner_model: str | None = Field(None, description="path to the ONNX refiner; None: the bundled plugins/detectors/lstm_refiner.onnx")
     proposal_threshold: float = Field(0.05, gt=0, lt=1, description="with refine: the LSTM confidence that ends a cell's decoding")
     proposals: int = Field(8, ge=1, le=100, description="with refine: at most this many LSTM candidates go to the refiner")
+    stereo_search: bool = Field(
+        True, description="with refine: when one view's tip has no confident candidate on its rectified row in the other view, look along that row there with the refiner",
+    )
+    search_step_px: float = Field(12.0, gt=0, description="with stereo_search: the spacing of the looks along the row")
     one_tip: bool = Field(
         True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
     )
@@ -242,6 +246,7 @@ class LSTMDetector(Detector):
             from .refiner import TipRefiner
 
             self.refiner = TipRefiner(self.params.refiner_model, self.params.threads)
+        self._seen: dict[str, tuple[np.ndarray, tuple[int, int]]] = {}
         own = self.refiner.metadata if self.refiner is not None else self.metadata
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
@@ -278,7 +283,10 @@ class LSTMDetector(Detector):
                 cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
             cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
             cand[:, :2] = from_input_pixels(cand[:, :2], size)
-            cand = self.refiner.refine(image_to_float(image, self.refiner.channels), cand)
+            picture = image_to_float(image, self.refiner.channels)
+            if ctx is not None and ctx.view in ("left", "right"):
+                self._seen[ctx.view] = (picture, (x0, y0))  # for the stereo search (`reconcile`)
+            cand = self.refiner.refine(picture, cand)
             # two proposals refined onto the same tip are one candidate
             cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])
             if p.one_tip:
@@ -289,6 +297,50 @@ class LSTMDetector(Detector):
         if ctx is not None:
             ctx.log("cells_confidence", confidence.max(axis=0).astype(np.float32))
         return cand
+
+    def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        """The stereo reconciliation (`Detector.reconcile`), after a search along the epipolar
+        line: when one view's best candidate is confident and the other view has no confident
+        candidate on its rectified row, the refiner looks along that row in the other view (on
+        the side of positive disparity) and its best confident find joins the candidates there."""
+        if self.refiner is not None and self.params.stereo_search:
+            for view, other in (("left", "right"), ("right", "left")):
+                found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
+                if found is not None:
+                    cand = np.vstack([outputs[other]["candidates"], found[None]])
+                    cand = cand[np.argsort(-cand[:, 2], kind="stable")]
+                    outputs[other] = {**outputs[other], "candidates": cand, "tip": cand[0, :2].copy()}
+        self._seen = {}
+        return super().reconcile(outputs, ctx)
+
+    def search_row(self, given: np.ndarray, others: np.ndarray, other: str) -> np.ndarray | None:
+        """The other view's tip (x, y, confidence) on the row of ``given``'s best, or None."""
+        tol = self.params.stereo_row_tolerance_px
+        seen = self._seen.get(other)
+        given = np.asarray(given, np.float64).reshape(-1, 3)
+        others = np.asarray(others, np.float64).reshape(-1, 3)
+        if seen is None or len(given) == 0 or given[0, 2] < self.threshold:
+            return None
+        x, y = given[0, :2]
+        if np.any((others[:, 2] >= self.threshold) & (np.abs(others[:, 1] - y) <= tol)):
+            return None
+        picture, (x0, y0) = seen
+        width = picture.shape[1]
+        # disparity x_left - x_right > 0: the right view's tip lies left of the left view's
+        lo, hi = (x0, x) if other == "right" else (x, x0 + width - 1)
+        xs = np.arange(lo, hi + 1e-9, self.params.search_step_px)
+        if len(xs) == 0:
+            return None
+        points = np.column_stack([xs - x0, np.full(len(xs), y - y0), np.zeros(len(xs))])
+        refined = self.refiner.refine(picture, points)
+        refined[:, :2] += (x0, y0)
+        ok = (refined[:, 2] >= self.threshold) & (np.abs(refined[:, 1] - y) <= tol)
+        if not ok.any():
+            return None
+        best = refined[np.flatnonzero(ok)[0]]
+        if len(others) and np.min(np.hypot(*(others[:, :2] - best[:2]).T)) <= self.params.nms_radius_px:
+            return None  # already a candidate there
+        return best
 
 
 def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, dict[str, str]]:

@@ -291,3 +291,40 @@ def test_bundled_model_is_small_and_documented():
     assert "suturekit train" in card
     _, channels, metadata = lstm.load_session(BUNDLED_MODEL)
     assert metadata["format"] == lstm.MODEL_FORMAT and channels in (1, 3)
+
+
+class _RowRefiner:
+    """A refiner stand-in: a tip at (290, 41) of the picture it is given, found from within 20 px."""
+
+    def refine(self, picture, points):
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        near = np.abs(points[:, 0] - 290) <= 20
+        out = np.where(near[:, None], [[290.0, 41.0, 0.9]], np.column_stack([points[:, :2], np.full(len(points), 0.1)]))
+        return out[np.argsort(-out[:, 2], kind="stable")]
+
+
+def test_stereo_search_finds_the_other_views_tip_on_the_row():
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
+    detector.refiner = _RowRefiner()
+    picture = np.zeros((100, 600), np.float32)
+    left = np.array([[500.0, 60.0, 0.9]])
+    nothing = np.array([[100.0, 300.0, 0.8]])  # confident, but on another row
+    detector._seen = {"right": (picture, (10, 20))}
+    found = detector.search_row(left, nothing, "right")
+    assert found.tolist() == [300.0, 61.0, 0.9]  # the picture's (290, 41) in the view's pixels
+    # nothing to search: a confident candidate on the row already, a weak tip, or the tip on
+    # the side of negative disparity (right of the left view's tip)
+    assert detector.search_row(left, np.array([[320.0, 62.0, 0.6]]), "right") is None
+    assert detector.search_row(np.array([[500.0, 60.0, 0.4]]), nothing, "right") is None
+    assert detector.search_row(np.array([[250.0, 60.0, 0.9]]), nothing, "right") is None
+    outputs = {
+        "left": {"tip": left[0, :2].copy(), "candidates": left},
+        "right": {"tip": nothing[0, :2].copy(), "candidates": nothing},
+    }
+    reconciled = detector.reconcile(outputs, _ctx(None))
+    assert reconciled["right"]["tip"].tolist() == [300.0, 61.0]
+    assert len(reconciled["right"]["candidates"]) == 2 and detector._seen == {}
+    off = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False))
+    off.refiner, off._seen = _RowRefiner(), {"right": (picture, (10, 20))}
+    plain = off.reconcile({k: dict(v, candidates=v["candidates"][:1]) for k, v in outputs.items()}, _ctx(None))
+    assert len(plain["right"]["candidates"]) == 1
