@@ -60,7 +60,11 @@ Whenever a pixel freezes, each trial neighbour's time is solved again from all i
 neighbours and replaced by that latest solution (Algorithm 1, lines 6-8), but never set below the
 time just frozen: pixels freeze in order of time, so stopping early (``stop_mask``, ``max_time``)
 leaves exactly the later pixels at inf. On an exact tie between the two sides of a direction the
-one with the smaller eq. 19 value is used, so a transposed image gives the transposed map.
+one with the smaller eq. 19 value is used, so a transposed image gives the transposed map
+(exactly, where no two pixels freeze at the same time: pixels of equal time freeze in row-major
+order, and at second order that order can decide whether a pixel's second neighbour along a
+direction is frozen when the pixel's time is last solved; a constant speed field has such ties,
+a camera image practically never).
 
 Sources
 -------
