@@ -11,6 +11,7 @@ import logging
 import time
 import zlib
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +22,19 @@ from .errors import ReconstructionError, SuturekitError
 from .pipeline import Pipeline
 from .plugin import Plugin, StageContext
 from .recording import RunRecording
+
+
+@contextmanager
+def _opencv_threads(count: int):
+    """OpenCV's thread count set to ``count`` for the block, then restored."""
+    import cv2
+
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(count)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
 
 log = logging.getLogger(__name__)
 
@@ -160,8 +174,11 @@ class Runner:
             return [fn(*item) for item in items]
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=len(VIEWS), thread_name_prefix="suturekit-view")
-        futures = [self._pool.submit(fn, *item) for item in items]
-        return [f.result() for f in futures]
+        # The views already keep the cores busy: OpenCV's own worker pool, shared by both
+        # threads, would only make them wait on each other (measured: slower and erratic).
+        with _opencv_threads(1):
+            futures = [self._pool.submit(fn, *item) for item in items]
+            return [f.result() for f in futures]
 
     def _context(self, stage: str, view: str | None, view_index: int, rect: Any, shape: tuple[int, int], extras: list) -> StageContext:
         seed = [self.pipeline.seed, zlib.crc32(stage.encode()), view_index]
