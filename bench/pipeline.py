@@ -3,16 +3,25 @@
     .venv/bin/python bench/pipeline.py [--pipeline paper] [--pairs 5] [--oracle-tip]
 
 Scenes come from the generator (fixed seeds), so the numbers are reproducible; the first run of
-each size is a warm-up (rectification maps, model load) and is not counted. Peak memory is the
-process's maximum resident set size at the end.
+each size is a warm-up (rectification maps, model load) and is not counted. The scenes are
+rendered in a child process; peak memory is this process's maximum resident set size at the end
+(the pipeline's, models included).
+
+On a virtual machine that hands freed memory back to its host, the first touch of fresh pages is
+slow (here 3.7 ms per MB) and makes the filter's time erratic (0.15-1.3 s for the same work);
+glibc's malloc can be told to keep what it frees:
+
+    MALLOC_ARENA_MAX=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=68719476736 .venv/bin/python bench/pipeline.py
 """
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import resource
 import statistics
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from suturekit.framework.api import prepare_pipeline
@@ -22,6 +31,10 @@ from suturekit.framework.runner import Runner
 from suturekit.framework.synth import generate_scene, write_scene
 
 SIZES = ((1280, 720), (1920, 1080))
+
+
+def _render(seed: int, scenario: str, size: tuple[int, int], folder: Path) -> None:
+    write_scene(generate_scene(seed, scenario, size=size), folder)
 
 
 def main() -> int:
@@ -36,10 +49,12 @@ def main() -> int:
     for size in SIZES:
         timings: dict[str, list[float]] = {}
         failures = 0
-        for i in range(args.pairs + 1):
-            scene = generate_scene(1000 + i, args.scenario, size=size)
-            folder = tmp / f"{size[0]}x{size[1]}-{i}"
-            write_scene(scene, folder)
+        folders = [tmp / f"{size[0]}x{size[1]}-{i}" for i in range(args.pairs + 1)]
+        # rendered in a child process, so the peak memory below is the pipeline's, not the renderer's
+        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            list(pool.map(_render, [1000 + i for i in range(args.pairs + 1)], [args.scenario] * len(folders),
+                          [size] * len(folders), folders))
+        for i, folder in enumerate(folders):
             truth = read_json(folder / "truth.json")
             tips = {v: truth[v]["tip_px"] for v in ("left", "right")} if args.oracle_tip else None
             pipeline = prepare_pipeline(args.pipeline, tips=tips)
