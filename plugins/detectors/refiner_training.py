@@ -26,13 +26,12 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from suturekit.framework.io import load_image
 
 from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
 from .refiner import PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches
-from .training import OPSET, Photometry, _rectified
+from .training import OPSET, Photometry, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
 KINDS = ("tip", "negative", "proposal", "random")
@@ -77,16 +76,7 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
     candidates in the image's pixels, or None) and ``randoms`` random points. Scene views with a
     calibration are used rectified and cut as the detector sees them."""
     contexts, offsets, kinds, groups, image_index, stat_pixels = [], [], [], [], [], []
-    items: Any = labelled
-    if progress:
-        from tqdm import tqdm
-
-        items = tqdm(labelled, desc="patches", unit="img", leave=False)
-    for index, item in enumerate(items):
-        raw = load_image(item.path, "training")
-        tips, negatives = item.tips, item.negatives
-        if item.rectify is not None:
-            raw, tips, negatives = _rectified(raw, tips, negatives, *item.rectify)
+    for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
         rng = np.random.default_rng([seed, index])
         h, w = raw.shape[:2]
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
@@ -101,7 +91,7 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
             contexts.append(np.clip(patches * 255.0 + 0.5, 0, 255).astype(np.uint8))
             offsets.append(nearest_offsets(points, tips))
             kinds.append(np.full(len(points), kind, np.int8))
-            groups += [item.group] * len(points)
+            groups += [labelled[index].group] * len(points)
             image_index.append(np.full(len(points), index, np.int32))
     return RefinerSamples(np.concatenate(contexts), np.concatenate(offsets), np.concatenate(kinds), groups,
                           np.concatenate(image_index), np.stack(stat_pixels))

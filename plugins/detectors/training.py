@@ -59,21 +59,28 @@ class TipImages:
         return len(self.images)
 
 
+def loaded_views(labelled: Sequence[LabelledImage], progress: bool = False, desc: str = "load"):
+    """Each labelled image read, as (image, tips, negatives), rectified (points too) when it is
+    a scene view with a calibration, as the detector sees it; a progress bar if asked."""
+    items: Any = labelled
+    if progress:
+        from tqdm import tqdm
+
+        items = tqdm(labelled, desc=desc, unit="img", leave=False)
+    for item in items:
+        raw = load_image(item.path, "training")
+        tips, negatives = item.tips, item.negatives
+        if item.rectify is not None:
+            raw, tips, negatives = _rectified(raw, tips, negatives, *item.rectify)
+        yield raw, tips, negatives
+
+
 def load_tip_images(labelled: Sequence[LabelledImage], channels: int = 1, progress: bool = False) -> TipImages:
     """Read, convert (grey or BGR) and resize every image once; tips go to 640x480 pixels."""
     shape = (len(labelled), INPUT_SIZE[1], INPUT_SIZE[0]) + ((3,) if channels == 3 else ())
     images = np.empty(shape, np.uint8)
     tips, sizes, negatives = [], [], []
-    items: Any = labelled
-    if progress:
-        from tqdm import tqdm
-
-        items = tqdm(labelled, desc="load", unit="img", leave=False)
-    for i, item in enumerate(items):
-        raw = load_image(item.path, "training")
-        item_tips, item_negatives = item.tips, item.negatives
-        if item.rectify is not None:
-            raw, item_tips, item_negatives = _rectified(raw, item_tips, item_negatives, *item.rectify)
+    for i, (raw, item_tips, item_negatives) in enumerate(loaded_views(labelled, progress, "load")):
         size = (raw.shape[1], raw.shape[0])
         small = resize_to_input(image_to_float(raw, channels))
         images[i] = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)

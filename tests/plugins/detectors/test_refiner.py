@@ -157,3 +157,23 @@ def test_choose_refiner_threshold_maximises_f1():
     ]
     threshold, f1 = rt.choose_refiner_threshold(rows)
     assert 0.4 < threshold <= 0.6 and f1 == pytest.approx(1.0)
+
+
+def test_collect_samples_visits_tips_negatives_proposals_and_randoms(tmp_path):
+    import cv2
+    from suturekit.plugins.detectors.labels import LabelledImage
+
+    rng = np.random.default_rng(0)
+    labelled = []
+    for k in range(2):
+        path = tmp_path / f"img{k}.png"
+        cv2.imwrite(str(path), rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))
+        labelled.append(LabelledImage(path, np.array([[40.0 + k, 50.0]]), group=f"g{k}",
+                                      negatives=np.array([[100.0, 60.0]])))
+    samples = rt.collect_samples(labelled, lambda image: np.array([[80.0, 30.0, 0.9]]), randoms=2, seed=0)
+    per_image = 1 + 1 + 1 + 2  # tip, negative, proposal, random points
+    assert len(samples.kinds) == 2 * per_image
+    assert sorted(np.unique(samples.kinds)) == [0, 1, 2, 3]
+    assert list(samples.groups) == ["g0"] * per_image + ["g1"] * per_image
+    tips = samples.kinds == 0
+    assert np.allclose(samples.tip_offsets[tips], 0.0)  # a tip's patch is centred on it
