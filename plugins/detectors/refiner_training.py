@@ -31,7 +31,7 @@ from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
 from .refiner import PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches
-from .training import OPSET, Photometry, loaded_views
+from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
 KINDS = ("tip", "negative", "proposal", "random")
@@ -233,7 +233,6 @@ def export_refiner(net: TipPatchNet, path: str | os.PathLike, metadata: dict[str
     ``logit`` (N,) and ``offset`` (N, 2) in pixels; ``metadata`` into its metadata_props."""
     import warnings
 
-    import onnx
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -244,15 +243,8 @@ def export_refiner(net: TipPatchNet, path: str | os.PathLike, metadata: dict[str
         warnings.simplefilter("ignore")
         torch.onnx.export(net, (dummy,), str(tmp), opset_version=OPSET, input_names=["patch"], output_names=["logit", "offset"],
                           dynamic_axes={"patch": {0: "n"}, "logit": {0: "n"}, "offset": {0: "n"}}, dynamo=False)
-    model = onnx.load(str(tmp))
     meta = {"format": REFINER_FORMAT, "input.standardise": "image", **{k: str(v) for k, v in (metadata or {}).items()}}
-    for key, value in sorted(meta.items()):
-        entry = model.metadata_props.add()
-        entry.key, entry.value = key, value
-    model.producer_name = "suturekit"
-    onnx.save(model, str(tmp))
-    os.replace(tmp, path)
-    return path
+    return finish_onnx(tmp, path, meta)
 
 
 def set_threshold(path: str | os.PathLike, threshold: float) -> None:

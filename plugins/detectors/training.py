@@ -524,7 +524,6 @@ def export_onnx(net: TipNet, path: str | os.PathLike, metadata: dict[str, Any] |
     steps are unrolled. ``metadata`` goes into the file's metadata_props."""
     import warnings
 
-    import onnx
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -537,10 +536,18 @@ def export_onnx(net: TipNet, path: str | os.PathLike, metadata: dict[str, Any] |
             wrapper, (dummy,), str(tmp), opset_version=OPSET, input_names=["image"], output_names=["confidence", "position"],
             dynamic_axes={"image": {0: "batch"}, "confidence": {0: "batch"}, "position": {0: "batch"}}, dynamo=False,
         )
-    model = onnx.load(str(tmp))
     meta = {"format": MODEL_FORMAT, "input.squash": str(SQUASH), **{k: str(v) for k, v in (metadata or {}).items()}}
     meta.update({f"model.{k}": str(v) for k, v in net.config.items()})
-    for key, value in sorted(meta.items()):
+    return finish_onnx(tmp, path, meta)
+
+
+def finish_onnx(tmp: Path, path: Path, metadata: dict[str, str]) -> Path:
+    """Write ``metadata`` (sorted) into the exported ONNX file ``tmp``, then move it onto ``path``
+    in one step (no half-written model is ever left at ``path``)."""
+    import onnx
+
+    model = onnx.load(str(tmp))
+    for key, value in sorted(metadata.items()):
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     model.producer_name = "suturekit"
