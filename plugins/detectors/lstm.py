@@ -43,6 +43,8 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Detector, DetectorParams, StageContext
 
+from ._onnx import open_session
+
 INPUT_SIZE = (640, 480)  # (width, height) the model sees, the paper's
 CELL_PX = 32  # grid stride at INPUT_SIZE
 GRID_SHAPE = (INPUT_SIZE[1] // CELL_PX, INPUT_SIZE[0] // CELL_PX)  # (rows, cols) = (15, 20)
@@ -348,20 +350,9 @@ def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, d
 
     Raises `UsageError` when the file is missing or is not a tip model of this format.
     """
-    import onnxruntime as ort
-
     path = Path(path)
-    if not path.is_file():
-        hint = " (the bundled model is missing: reinstall suturekit, or train one with `suturekit train`)" if path == BUNDLED_MODEL else ""
-        raise UsageError(f"{path}: LSTM tip model not found{hint}")
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = int(threads)
-    options.inter_op_num_threads = 1
-    options.log_severity_level = 3
-    try:
-        session = ort.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own, undocumented types
-        raise UsageError(f"{path}: not an ONNX model onnxruntime can load ({str(exc).splitlines()[0][:200]})") from None
+    hint = " (the bundled model is missing: reinstall suturekit, or train one with `suturekit train`)" if path == BUNDLED_MODEL else ""
+    session = open_session(path, threads, f"LSTM tip model not found{hint}")
     inputs, outputs = session.get_inputs(), session.get_outputs()
     shape = inputs[0].shape if len(inputs) == 1 else None
     if shape is None or len(shape) != 4 or shape[1] not in (1, 3) or tuple(shape[2:]) != (INPUT_SIZE[1], INPUT_SIZE[0]) or len(outputs) != 2:

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from suturekit.framework.errors import UsageError
 
+from ._onnx import open_session
+
 PATCH_PX = 64  # the patch side in the image's own pixels
 REACH_PX = 24.0  # the largest offset the refiner predicts (the CNN output is bounded to it)
 SQUASH = 4.0  # as the LSTM model's input (`suturekit.plugins.detectors.lstm.squash`)
@@ -77,19 +79,10 @@ class TipRefiner:
     """An onnxruntime session of a refiner model and the two-look refinement of candidates."""
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int = 1) -> None:
-        import onnxruntime as ort
-
         path = Path(path) if path is not None else BUNDLED_REFINER
-        if not path.is_file():
-            raise UsageError(f"{path}: tip refiner model not found (set refine = false to use the LSTM's candidates as they are)")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = int(threads)
-        options.inter_op_num_threads = 1
-        options.log_severity_level = 3
-        try:
-            self.session = ort.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own, undocumented types
-            raise UsageError(f"{path}: not an ONNX model onnxruntime can load ({str(exc).splitlines()[0][:200]})") from None
+        self.session = open_session(
+            path, threads, "tip refiner model not found (set refine = false to use the LSTM's candidates as they are)"
+        )
         inputs = self.session.get_inputs()
         shape = inputs[0].shape if len(inputs) == 1 else None
         if shape is None or len(shape) != 4 or shape[1] not in (1, 3) or tuple(shape[2:]) != (PATCH_PX, PATCH_PX):
