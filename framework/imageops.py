@@ -49,6 +49,28 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(gray, dtype=np.float32)
 
 
+def _tip_window(image: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The image's pixels within `TIP_RING_RADII`[1] of the tip (x, y) (a square window, clipped
+    to the image) and each one's squared distance from the tip; None when the window is empty."""
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    height, width = image.shape[:2]
+    outer = TIP_RING_RADII[1]
+    x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
+    y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    return image[y0:y1, x0:x1], (xx - x) ** 2 + (yy - y) ** 2
+
+
+def _disc(dist2: np.ndarray) -> np.ndarray:
+    return dist2 <= TIP_DISC_RADIUS**2
+
+
+def _ring_of(dist2: np.ndarray) -> np.ndarray:
+    return (dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= TIP_RING_RADII[1] ** 2)
+
+
 def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
     """ "dark" if the thread is darker than its background, else "bright".
 
@@ -64,17 +86,10 @@ def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
     if gray.ndim != 2:
         raise ValueError(f"expected an HxW grey image, got shape {gray.shape}")
     if tip is not None:
-        x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
-        height, width = gray.shape
-        outer = TIP_RING_RADII[1]
-        x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
-        y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
-        if x0 < x1 and y0 < y1:
-            patch = gray[y0:y1, x0:x1]
-            yy, xx = np.mgrid[y0:y1, x0:x1]
-            dist2 = (xx - x) ** 2 + (yy - y) ** 2
-            disc = patch[dist2 <= TIP_DISC_RADIUS**2]
-            ring = patch[(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+        window = _tip_window(gray, tip)
+        if window is not None:
+            patch, dist2 = window
+            disc, ring = patch[_disc(dist2)], patch[_ring_of(dist2)]
             if disc.size and ring.size:
                 low, high = np.percentile(disc, TIP_DISC_PERCENTILES)
                 return _darker_or_brighter(float(np.median(ring)), float(low), float(high))
@@ -113,19 +128,13 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
         return gray, auto_polarity(gray, tip), None
     scale = 1.0 / 65535.0 if image.dtype == np.uint16 else 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
     colour = image[:, :, :3].astype(np.float32) * np.float32(scale)
-    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
     height, width = colour.shape[:2]
-    outer = TIP_RING_RADII[1]
-    x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
-    y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
-    if x0 >= x1 or y0 >= y1:
+    window = _tip_window(colour, tip)
+    if window is None:
         gray = to_gray(image)
         return gray, auto_polarity(gray, None), None
-    patch = cv2.GaussianBlur(colour[y0:y1, x0:x1], (0, 0), 1.0)
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    dist2 = (xx - x) ** 2 + (yy - y) ** 2
-    disc = patch[dist2 <= TIP_DISC_RADIUS**2]
-    ring = patch[(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+    patch = cv2.GaussianBlur(np.ascontiguousarray(window[0]), (0, 0), 1.0)
+    disc, ring = patch[_disc(window[1])], patch[_ring_of(window[1])]
     if not (disc.size and ring.size):
         gray = to_gray(image)
         return gray, auto_polarity(gray, tip), None
@@ -159,15 +168,10 @@ def thread_level(gray: np.ndarray, tip: np.ndarray, polarity: str) -> float | No
     """The thread's own grey level at the tip: the extreme of the disc of radius 4 px around it
     that its polarity names (10th percentile if dark, 90th if bright; see `auto_polarity`), or
     None when the tip is off the image."""
-    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
-    height, width = gray.shape
-    r = TIP_DISC_RADIUS
-    x0, x1 = max(0, round(x) - r), min(width, round(x) + r + 1)
-    y0, y1 = max(0, round(y) - r), min(height, round(y) + r + 1)
-    if x0 >= x1 or y0 >= y1:
+    window = _tip_window(gray, tip)
+    if window is None:
         return None
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    disc = gray[y0:y1, x0:x1][(xx - x) ** 2 + (yy - y) ** 2 <= r * r]
+    disc = window[0][_disc(window[1])]
     if not disc.size:
         return None
     low, high = np.percentile(disc, TIP_DISC_PERCENTILES)
@@ -207,14 +211,8 @@ def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
 
 def _ring(gray: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
     """The pixels 10-20 px around the tip (the background there), or None if there are none."""
-    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
-    height, width = gray.shape
-    outer = TIP_RING_RADII[1]
-    x0, x1 = max(0, round(x) - outer), min(width, round(x) + outer + 1)
-    y0, y1 = max(0, round(y) - outer), min(height, round(y) + outer + 1)
-    if x0 >= x1 or y0 >= y1:
+    window = _tip_window(gray, tip)
+    if window is None:
         return None
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    dist2 = (xx - x) ** 2 + (yy - y) ** 2
-    ring = gray[y0:y1, x0:x1][(dist2 >= TIP_RING_RADII[0] ** 2) & (dist2 <= outer**2)]
+    ring = window[0][_ring_of(window[1])]
     return ring if ring.size else None
