@@ -20,6 +20,11 @@ robust where plain row matching fails:
    on the good matches) lets them be trusted: fully for clean centrelines, hardly for noisy.
 3. **The ends.** The tip and the end pair with each other when their rows agree (and their
    disparity fits the nearest row match), which anchors the disparity at the ends of the thread.
+4. **Seen in both views.** An interpolated disparity must put its right point on the right
+   centreline (within ``max_right_offset_px``). Where one tracer ran on past the thread's end
+   (onto a crease, a highlight) and the other did not, the overshoot has no partner in the other
+   view; extrapolating the last disparity over it would add a stretch of thread that neither
+   view supports.
 
 Matched right points are returned on the same row as their left points, so eq. 23 applies
 directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
@@ -34,6 +39,7 @@ from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Matcher, Params, StageContext
+from suturekit.framework.scoring import point_to_polyline_distances
 
 from .polyline import (
     arc_length,
@@ -239,6 +245,7 @@ def match_interpolated(
     end_row_tolerance_px: float = 3.0,
     max_extrapolation_px: float = 30.0,
     interpolation_error_px: float = 1.0,
+    max_right_offset_px: float | None = 3.0,
 ) -> MatchedPoints:
     """Pair points of two rectified centrelines (tip to end) by sub-pixel row crossings.
 
@@ -316,6 +323,10 @@ def match_interpolated(
     )
     row_noise = _row_noise(s_left[row_idx[chain]], candidate_disparity[chain], matched_slope[chain])
     disparity = _refine_with_weak_crossings(disparity, interpolated, weak_crossings, row_noise, interpolation_error_px)
+    if max_right_offset_px is not None and interpolated.any():
+        candidates = np.column_stack([points[interpolated, 0] - disparity[interpolated], points[interpolated, 1]])
+        seen = point_to_polyline_distances(candidates, R) <= max_right_offset_px
+        interpolated[np.flatnonzero(interpolated)[~seen]] = False
     keep = matched | interpolated
     left_out = points[keep]
     right_out = np.column_stack([left_out[:, 0] - disparity[keep], left_out[:, 1]])
@@ -360,6 +371,9 @@ class InterpolatedParams(Params):
     max_extrapolation_px: float = Field(
         30.0, ge=0, description="interpolated disparities reach at most this far (arc pixels) beyond the first and last known ones"
     )
+    max_right_offset_px: float | None = Field(
+        3.0, gt=0, description="an interpolated disparity must put its right point within this many px of the right centreline (a left trace that runs on past the right one's end has no partner there); None: not checked"
+    )
 
 
 class Interpolated(Matcher):
@@ -378,6 +392,7 @@ class Interpolated(Matcher):
             max_disparity_step_px=p.max_disparity_step_px, max_disparity_slope=p.max_disparity_slope,
             anchor_ends=p.anchor_ends, end_row_tolerance_px=p.end_row_tolerance_px,
             max_extrapolation_px=p.max_extrapolation_px, interpolation_error_px=p.interpolation_error_px,
+            max_right_offset_px=p.max_right_offset_px,
         )
         if len(result.left) < 2:
             raise ReconstructionError(

@@ -232,3 +232,19 @@ def test_row_crossings_count_a_row_through_a_sample_once():
     assert (which == 2).sum() == 2  # the start (0, 0) and the valley (2, 0); the end is not counted
     assert (which == 3).sum() == 0
     assert np.all(np.diff(s[which == 0]) != 0)
+
+
+def test_interpolated_drops_a_left_overshoot_that_the_right_view_does_not_see():
+    # The left tracer ran 40 px past the thread's end (straight on, down the rows); the right one
+    # stopped at the end. Extrapolating the last disparity over the overshoot would add 40 px of
+    # thread that only one view shows; every kept pair's right point lies on the right centreline.
+    left, right, _ = smooth_curve_pair()
+    direction = (left[-1] - left[-2]) / np.linalg.norm(left[-1] - left[-2])
+    overshoot = left[-1] + np.arange(1, 41)[:, None] * direction
+    long_left = np.vstack([left, overshoot])
+    m = match_interpolated(long_left, right)
+    assert m.left[-1, 1] <= left[-1, 1] + 3.0
+    assert arc_length(m.left)[-1] <= arc_length(left)[-1] + 3.0
+    # Without the check the overshoot is extrapolated (max_extrapolation_px = 30 of it).
+    unchecked = match_interpolated(long_left, right, max_right_offset_px=None)
+    assert arc_length(unchecked.left)[-1] > arc_length(left)[-1] + 25.0
