@@ -178,6 +178,19 @@ def thread_level(gray: np.ndarray, tip: np.ndarray, polarity: str) -> float | No
     return float(low if polarity == "dark" else high)
 
 
+def tip_contrast(gray: np.ndarray, tip: np.ndarray, polarity: str, level: float | None = None) -> float | None:
+    """How far the thread's grey level at the tip lies from its background's: |median of the
+    ring 10-20 px around the tip - the thread's level| (`thread_level` unless ``level`` is
+    given), in the grey image's units; None when the tip is off the image."""
+    gray = np.asarray(gray, dtype=np.float32)
+    if level is None:
+        level = thread_level(gray, tip, polarity)
+    ring = _ring(gray, tip)
+    if level is None or ring is None:
+        return None
+    return abs(float(np.median(ring)) - float(level))
+
+
 def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
                    sigma_px: float = LOCAL_BACKGROUND_SIGMA_PX, level: float | None = None) -> np.ndarray | None:
     """A polarity per pixel, HxW bool (True: the thread would be dark there), or None (no tip

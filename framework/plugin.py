@@ -212,6 +212,13 @@ class Filter(Plugin):
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         """Return (response in [0, 1], best scale) for a float32 grey image in [0, 1]."""
 
+    def enhance_thread(self, gray: np.ndarray, polarity: str, contrast: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """`enhance` for a thread whose contrast at the tip is known (``contrast``: its grey
+        level against the background there, in the grey image's units; None when unknown). A
+        filter whose sensitivity should follow the thread's own contrast overrides this; the
+        default ignores it."""
+        return self.enhance(gray, polarity)
+
     def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The response with a polarity per pixel (``dark``: HxW bool, True where the thread would
         be dark). This default runs `enhance` for each polarity and keeps, at each pixel, the one
@@ -221,7 +228,7 @@ class Filter(Plugin):
         return np.where(dark, response_dark, response_bright), np.where(dark, scale_dark, scale_bright)
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
-        from .imageops import auto_polarity, contrast_gray, local_polarity, to_gray
+        from .imageops import auto_polarity, contrast_gray, local_polarity, tip_contrast, to_gray
         from .potential import potential_image
 
         p = self.params
@@ -238,7 +245,8 @@ class Filter(Plugin):
             ctx.log("dark", dark)
             response, scale = self.enhance_local(gray, dark)
         else:
-            response, scale = self.enhance(gray, at_tip)
+            contrast = tip_contrast(gray, tip, at_tip, level) if tip is not None else None
+            response, scale = self.enhance_thread(gray, at_tip, contrast)
         rect = getattr(ctx, "rectification", None)
         if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):
             valid = rect.valid_mask(ctx.view)

@@ -142,6 +142,17 @@ class FrangiParams(HessianFilterParams):
     gamma: float = Field(
         2.0, gt=0, lt=3, description="γ of the σ^γ derivative normalisation, 0 < γ < 3 (eq. 5)"
     )
+    c_tip: float = Field(
+        0.0, ge=0, le=10,
+        description="if > 0, C follows the thread: at most this fraction of its contrast at the tip (grey levels), at least c_min, never above c; a faint thread in a dark scene answers as strongly as a clear one (0: C fixed, the paper's)",
+    )
+    c_min: float = Field(5.0, gt=0, description="the smallest C that c_tip may set (grey levels)")
+
+    def sensitivity(self, contrast: float | None) -> float:
+        """C for a thread of ``contrast`` at the tip (grey units in [0, 1]; see ``c_tip``)."""
+        if self.c_tip <= 0 or contrast is None:
+            return self.c
+        return float(min(self.c, max(self.c_min, self.c_tip * GREY_LEVELS * contrast)))
 
 
 class Frangi(Filter):
@@ -151,9 +162,13 @@ class Frangi(Filter):
     Params = FrangiParams
 
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.enhance_thread(gray, polarity, None)
+
+    def enhance_thread(self, gray: np.ndarray, polarity: str, contrast: float | None) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
         return frangi(  # type: ignore[return-value]
-            gray, p.sigmas, beta=p.beta, c=p.c, gamma=p.gamma, polarity=polarity, return_scale=True
+            gray, p.sigmas, beta=p.beta, c=p.sensitivity(contrast), gamma=p.gamma, polarity=polarity,  # type: ignore[attr-defined]
+            return_scale=True,
         )
 
     def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -107,3 +107,14 @@ def test_polarity_near_the_border_and_off_the_image():
 
 def test_polarity_on_a_flat_image_is_the_papers_case():
     assert auto_polarity(np.full((30, 30), 0.5, np.float32), np.array([15.0, 15.0])) == "dark"
+
+
+def test_tip_contrast_is_the_threads_level_against_its_ring():
+    from suturekit.framework.imageops import tip_contrast
+
+    image = np.full((60, 60), 0.6, np.float32)
+    image[:, 28:33] = 0.45  # a dark band through the tip, 0.15 below the background
+    tip = np.array([30.0, 30.0])
+    assert tip_contrast(image, tip, "dark") == pytest.approx(0.15, abs=1e-6)
+    assert tip_contrast(image, tip, "dark", level=0.5) == pytest.approx(0.1, abs=1e-6)
+    assert tip_contrast(image, np.array([-500.0, 900.0]), "dark") is None

@@ -18,6 +18,7 @@ from helpers.filter_images import (
     subpixel_peak,
 )
 from pydantic import ValidationError
+from suturekit.framework.plugin import StageContext
 from suturekit.plugins.filters import frangi
 from suturekit.plugins.filters.frangi import Frangi, FrangiParams
 
@@ -179,3 +180,31 @@ def test_params_defaults_are_the_papers():
 def test_pure_function_rejects_bad_arguments(kwargs):
     with pytest.raises(ValueError):
         frangi(np.zeros((8, 8), np.float32), **kwargs)
+
+
+def test_c_tip_sets_the_sensitivity_from_the_tips_contrast():
+    p = FrangiParams(c_tip=0.5, c_min=5.0)
+    assert p.sensitivity(None) == p.c  # no tip: C as given
+    assert p.sensitivity(0.5) == p.c  # a clear thread (127 levels): never above C
+    assert p.sensitivity(20 / 255) == pytest.approx(10.0)  # 20 levels: half of it
+    assert p.sensitivity(2 / 255) == pytest.approx(5.0)  # never below c_min
+    assert FrangiParams().sensitivity(20 / 255) == 15.0  # off by default (the paper's fixed C)
+
+
+def test_c_tip_makes_a_faint_thread_answer_like_a_clearer_one():
+    # Threads 12 and 24 grey levels darker than their background: with the paper's fixed C the
+    # fainter answers far more weakly; with C following the contrast at the tip (C = 6 and 12,
+    # between c_min and c) both answer alike, and the background stays quiet.
+    tip = np.array([40.0, 32.0])
+    context = StageContext(stage="enhance", view="left", rng=np.random.default_rng(0))
+
+    def response(levels, **params):
+        image = line_image(3.0, centre=40.0, contrast=levels / 255, background=0.6)
+        return Frangi(FrangiParams(polarity="auto", **params)).run({"image": image, "tip": tip}, context)["response"]
+
+    fixed_faint, fixed_clear = response(12), response(24)
+    faint, clear = response(12, c_tip=0.5), response(24, c_tip=0.5)
+    assert fixed_faint[32, 40] < 0.6 * fixed_clear[32, 40]
+    assert faint[32, 40] == pytest.approx(clear[32, 40], rel=0.02)
+    assert faint[32, 40] > 1.5 * fixed_faint[32, 40]
+    assert faint[32, 10] < 1e-3
