@@ -219,12 +219,15 @@ class Filter(Plugin):
         default ignores it."""
         return self.enhance(gray, polarity)
 
-    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def enhance_local(
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The response with a polarity per pixel (``dark``: HxW bool, True where the thread would
-        be dark). This default runs `enhance` for each polarity and keeps, at each pixel, the one
-        asked for; the Hessian filters override it to do both in one pass."""
-        response_dark, scale_dark = self.enhance(gray, "dark")
-        response_bright, scale_bright = self.enhance(gray, "bright")
+        be dark; ``contrast`` as for `enhance_thread`). This default runs `enhance_thread` for
+        each polarity and keeps, at each pixel, the one asked for; the Hessian filters override
+        it to do both in one pass."""
+        response_dark, scale_dark = self.enhance_thread(gray, "dark", contrast)
+        response_bright, scale_bright = self.enhance_thread(gray, "bright", contrast)
         return np.where(dark, response_dark, response_bright), np.where(dark, scale_dark, scale_bright)
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
@@ -241,11 +244,11 @@ class Filter(Plugin):
             gray = to_gray(inputs["image"])
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
         dark = local_polarity(gray, tip, at_tip, level=level) if polarity == "local" and tip is not None else None
+        contrast = tip_contrast(gray, tip, at_tip, level) if tip is not None else None
         if dark is not None:
             ctx.log("dark", dark)
-            response, scale = self.enhance_local(gray, dark)
+            response, scale = self.enhance_local(gray, dark, contrast)
         else:
-            contrast = tip_contrast(gray, tip, at_tip, level) if tip is not None else None
             response, scale = self.enhance_thread(gray, at_tip, contrast)
         rect = getattr(ctx, "rectification", None)
         if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):

@@ -171,8 +171,10 @@ class Frangi(Filter):
             return_scale=True,
         )
 
-    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.enhance(gray, dark)  # type: ignore[arg-type]  # one pass with per-pixel signs
+    def enhance_local(
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        return self.enhance_thread(gray, dark, contrast)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
 @hookimpl

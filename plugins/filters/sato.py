@@ -87,7 +87,9 @@ class Sato(Filter):
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         return sato(gray, self.params.sigmas, polarity=polarity, return_scale=True)  # type: ignore[return-value]
 
-    def enhance_local(self, gray: np.ndarray, dark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def enhance_local(
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         return self.enhance(gray, dark)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
