@@ -10,6 +10,33 @@ Algorithms are usable without the framework, e.g. ``suturekit.plugins.filters.fr
 """
 from __future__ import annotations
 
+from typing import Any
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+# The framework imports OpenCV, numpy and the plugins: loaded on first use, so that
+# ``import suturekit`` (and ``suturekit --help``) stays quick.
+_LAZY = {
+    "run_pipeline": "suturekit.framework.api",
+    "prepare_pipeline": "suturekit.framework.api",
+    "RunOutput": "suturekit.framework.api",
+    "UsageError": "suturekit.framework.errors",
+    "ReconstructionError": "suturekit.framework.errors",
+}
+
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'suturekit' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
