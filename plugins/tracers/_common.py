@@ -57,6 +57,7 @@ class TracerParams(Params):
     hook_turn_deg: float = Field(25.0, gt=0, le=180, description="a hook turns by more than this between 8 px chords (the synthetic threads turn by at most 15° in their last 25 px)")
     end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
+    anchor_tip: bool = Field(True, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points)")
 
 
 def check_inputs(
@@ -134,6 +135,7 @@ def finish(
     *,
     turning_point: np.ndarray | None = None,
     front: np.ndarray | None = None,
+    tip: np.ndarray | None = None,
 ) -> Trace:
     """Check the traced pixel path and turn it into the refined centreline: moved onto the ridge
     (`refine_centerline`), cut where the thread's response ends for good (`thread_extent`), the
@@ -156,6 +158,8 @@ def finish(
         centerline = centerline[: last + 1]
     if p.end_level > 0:
         centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall)
+    if p.anchor_tip and tip is not None:
+        centerline = start_at(centerline, tip)
     length = polyline_length(centerline)
     if length < p.min_length_px:
         raise ReconstructionError(f"the traced centreline is too short ({length:.1f} px, need {p.min_length_px:g})")
@@ -171,6 +175,28 @@ def finish(
         contour=contour.astype(np.float64),
         front=np.zeros((0, 2)) if front is None else front.astype(np.float64),
     )
+
+
+def start_at(centerline: np.ndarray, tip: np.ndarray, ahead_px: float = 5.0, clear_px: float = 3.0) -> np.ndarray:
+    """The centreline (N, 2) made to start exactly at ``tip`` (x, y): the points that lie
+    behind the tip or less than ``clear_px`` ahead of it, along the direction from the tip to
+    the first point ``ahead_px`` away, are dropped and the tip put first (on the thread's
+    rounded end the ridge refinement is least sure, and the path started from the tip's pixel,
+    not the tip). A tip lying off the refined ridge keeps its place: it is the detector's (or
+    the user's) answer."""
+    tip = np.asarray(tip, dtype=np.float64).reshape(2)
+    line = np.asarray(centerline, dtype=np.float64)
+    distance = np.hypot(*(line - tip).T)
+    far = np.flatnonzero(distance >= ahead_px)
+    towards = line[far[0]] - tip if len(far) else line[-1] - tip
+    norm = float(np.hypot(*towards))
+    if norm == 0.0:
+        return line
+    along = (line - tip) @ (towards / norm)
+    ahead = np.flatnonzero(along > clear_px)
+    if len(ahead) == 0:
+        return line
+    return np.vstack([tip[None, :], line[ahead[0]:]])
 
 
 def valid_region(rectification: Any, view: str | None, shape: tuple[int, int], margin: int = 2) -> np.ndarray | None:

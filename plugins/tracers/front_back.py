@@ -145,7 +145,7 @@ def trace_front_back(
         )
         if chosen is not None:
             end, contour = chosen
-    return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1])
+    return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1], tip=tip)
 
 
 def _extend_along_thread(time, far: tuple[int, int] | None, end: tuple[int, int], step: int):

@@ -135,7 +135,7 @@ def trace_geodesic(
         )
         if chosen is not None:
             end, contour = chosen
-    return finish(contour, response, mask, p)
+    return finish(contour, response, mask, p, tip=tip)
 
 
 class Geodesic(Tracer):

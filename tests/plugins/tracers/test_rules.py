@@ -169,3 +169,27 @@ def test_the_geodesic_tracer_weighs_branch_ends_against_the_farthest_pixel():
     assert np.hypot(*(farthest.end - branch[-1])) < 3.0, farthest.end
     weighed = trace_geodesic(time, response, mask, thread[0], end_inset=1.0)
     assert np.hypot(*(weighed.end - thread[-1])) < 2.0, weighed.end
+
+
+def test_start_at_puts_the_tip_first_and_drops_what_lies_behind_or_too_close():
+    from suturekit.plugins.tracers._common import start_at
+
+    drifted = line([8.0, 31.5], [60.0, 30.0])  # the refined path began 2 px behind, 1.5 px aside
+    tip = np.array([10.0, 30.0])
+    anchored = start_at(drifted, tip)
+    np.testing.assert_array_equal(anchored[0], tip)
+    ahead = (anchored[1:] - tip) @ np.array([1.0, 0.0])
+    assert ahead.min() > 2.9  # nothing behind the tip nor within clear_px (3 px) of it
+    assert np.array_equal(anchored[-1], drifted[-1])
+
+
+@pytest.mark.parametrize("trace", [trace_front_back, trace_geodesic])
+def test_the_centreline_starts_at_the_given_sub_pixel_tip(trace):
+    thread = line([10.0, 30.0], [100.0, 30.0])
+    response = ridge_response(SHAPE, thread)
+    time = grid_arrival(ridge_cost(response), (10, 30))
+    tip = np.array([10.4, 30.3])  # the arrival map starts from its pixel
+    anchored = trace(time, response, response > 0.2, tip)
+    np.testing.assert_allclose(anchored.centerline[0], tip)
+    loose = trace(time, response, response > 0.2, tip, anchor_tip=False)
+    assert np.hypot(*(loose.centerline[0] - tip)) > 0.1
