@@ -43,6 +43,17 @@ def timing(detector: LSTMDetector, image: np.ndarray, ctx: StageContext | None, 
     return statistics.median(session_times), statistics.median(detect_times)
 
 
+def parse_params(pairs: list[str]) -> dict[str, str]:
+    """``NAME=VALUE`` strings as a dict (pydantic converts the values to the fields' types)."""
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name.strip():
+            raise SystemExit(f"--param {pair!r}: expected NAME=VALUE")
+        out[name.strip()] = value.strip()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="held-out scene folders")
@@ -53,12 +64,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--no-refine", action="store_true", help="the LSTM's candidates as they are (no refiner)")
     parser.add_argument("--no-crop", action="store_true", help="look at the whole rectified frame, not the box of its valid pixels")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="a detector parameter (LSTMParams), e.g. --param proposals=12 --param stereo_search=false; repeatable")
     args = parser.parse_args()
     if args.generate:
         from suturekit.framework.synth import generate_dataset
 
         generate_dataset(args.data, args.generate, args.seed, progress=True)
-    params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop)
+    params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop,
+                                 **parse_params(args.param))
     detector = LSTMDetector(params)
     result = evaluate_detector(args.data, detector, progress=True)
     refiner = f" + refiner {detector.refiner.path} ({detector.refiner.path.stat().st_size / 1e6:.2f} MB)" if detector.refiner else ""

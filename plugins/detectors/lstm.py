@@ -17,8 +17,9 @@ confidence threshold. Candidates of all cells are merged by non-maximum suppress
 The final choice among them (``refine``, on by default): each candidate is looked at again in a
 full-resolution patch by a small CNN (`suturekit.plugins.detectors.refiner`) that tells the
 free end from the thread's other end and from clutter and puts the tip to a pixel; its
-probability is the candidate's confidence and the threshold applies to it (the LSTM's own
-decoding then stops at ``proposal_threshold``).
+probability, its log-odds raised by ``proposal_weight`` times the log of the LSTM's confidence
+(the LSTM saw the whole image), is the candidate's confidence and the threshold applies to it
+(the LSTM's own decoding then stops at ``proposal_threshold``).
 The model is trained with the Hungarian loss of eq. 1 (see
 `suturekit.plugins.detectors.training`, which needs the ``[train]`` extra); this module needs only
 numpy, OpenCV and onnxruntime, never torch. The bundled model and how it was made:
@@ -219,6 +220,10 @@ class LSTMParams(DetectorParams):
     refiner_model: str | None = Field(None, description="path to the ONNX refiner; None: the bundled plugins/detectors/lstm_refiner.onnx")
     proposal_threshold: float = Field(0.05, gt=0, lt=1, description="with refine: the LSTM confidence that ends a cell's decoding")
     proposals: int = Field(8, ge=1, le=100, description="with refine: at most this many LSTM candidates go to the refiner")
+    proposal_weight: float = Field(
+        0.2, ge=0, le=4,
+        description="with refine: a candidate's log-odds of being the tip gain this times the log of its LSTM confidence (0: the refiner's probability alone)",
+    )
     stereo_search: bool = Field(
         True, description="with refine: when one view's tip has no confident candidate on its rectified row in the other view, look along that row there with the refiner",
     )
@@ -288,7 +293,7 @@ class LSTMDetector(Detector):
             picture = image_to_float(image, self.refiner.channels)
             if ctx is not None and ctx.view in ("left", "right"):
                 self._seen[ctx.view] = (picture, (x0, y0))  # for the stereo search (`reconcile`)
-            cand = self.refiner.refine(picture, cand)
+            cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate
             cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])
             if p.one_tip:

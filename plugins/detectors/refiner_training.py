@@ -3,10 +3,11 @@ the loop and the ONNX export. Needs the ``[train]`` extra (torch, onnx).
 
 The refiner learns from the image around points of four kinds, each image's:
 the tips, its hard negatives (a scene's other end of the thread, where it enters the tissue),
-the candidates a trained LSTM model proposes there (mostly near the tip or the other end, some
-on clutter) and a few random points. Around each a ``CONTEXT_PX`` square context is kept once;
-every epoch cuts a ``PATCH_PX`` patch from it shifted, rotated by quarter turns, mirrored,
-scaled and re-toned at random. A patch's target is the tip's offset from its centre: the tip
+the candidates a trained LSTM model proposes there (mostly near the tip or the other end, many
+on clutter) and a few random points. Around each a ``CONTEXT_PX`` square context is kept once
+(for a two-scale refiner also one in the image shrunk by ``context_scale``); every epoch cuts a
+``PATCH_PX`` patch from it (from both, with the same turn, mirror and scale about the same
+point) shifted, rotated by quarter turns, mirrored, scaled and re-toned at random. A patch's target is the tip's offset from its centre: the tip
 "is there" (label 1) when the offset is within ``positive_px``, "is not" (label 0) beyond
 ``negative_px``; the offset is regressed (L1) when the tip lies within ``reach_px``.
 
@@ -30,7 +31,7 @@ import torch
 from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
-from .refiner import PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches
+from .refiner import CONTEXT_SCALE, PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches, shrink, to_shrunk_pixels
 from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
@@ -39,6 +40,12 @@ NO_TIP = 1e4  # offset stored when an image has no tip
 
 
 STAT_PIXELS = 2048  # pixels kept of each image for its statistics under augmentation
+# The LSTM candidates a training image contributes: nearly all its cells' boxes (their
+# confidence floor far below the detector's ``proposal_threshold``), so that the refiner also
+# learns the distractor ends the LSTM ranks low (noise scenario) and that the detector may pass
+# it many proposals.
+TRAIN_PROPOSAL_THRESHOLD = 0.0005
+TRAIN_PROPOSALS = 16
 
 
 @dataclass
@@ -47,7 +54,9 @@ class RefinerSamples:
     nearest tip from each context's centre (N, 2) in pixels (``NO_TIP`` when none), each point's
     kind (index into ``KINDS``), its image's group (scenario), and for the whole-image
     standardisation the image's index (N,) into ``stat_pixels`` (M, STAT_PIXELS[, C]) uint8,
-    random pixels of each image."""
+    random pixels of each image; for a two-scale refiner, ``shrunk_contexts`` around the same
+    points in the image `shrink`ed by ``context_scale`` (N, CONTEXT_PX, CONTEXT_PX[, C]) uint8,
+    else None."""
 
     contexts: np.ndarray
     tip_offsets: np.ndarray
@@ -55,6 +64,8 @@ class RefinerSamples:
     groups: list[str]
     image_index: np.ndarray
     stat_pixels: np.ndarray
+    shrunk_contexts: np.ndarray | None = None
+    context_scale: float = CONTEXT_SCALE
 
     def __len__(self) -> int:
         return len(self.contexts)
@@ -71,17 +82,20 @@ def nearest_offsets(points: np.ndarray, tips: np.ndarray) -> np.ndarray:
 
 
 def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.ndarray], np.ndarray] | None,
-                    channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False) -> RefinerSamples:
+                    channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False, scales: int = 1,
+                    context_scale: float = CONTEXT_SCALE) -> RefinerSamples:
     """Contexts around every image's tips, hard negatives, proposals (``propose(image)`` → (N, 3)
-    candidates in the image's pixels, or None) and ``randoms`` random points. Scene views with a
-    calibration are used rectified and cut as the detector sees them."""
-    contexts, offsets, kinds, groups, image_index, stat_pixels = [], [], [], [], [], []
+    candidates in the image's pixels, or None) and ``randoms`` random points (``scales`` = 2:
+    also in the image `shrink`ed by ``context_scale``). Scene views with a calibration are used
+    rectified and cut as the detector sees them."""
+    contexts, offsets, kinds, groups, image_index, stat_pixels, shrunk_contexts = [], [], [], [], [], [], []
     for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
         rng = np.random.default_rng([seed, index])
         h, w = raw.shape[:2]
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
         groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2)))]
         image = image_to_float(raw, channels)
+        shrunk = shrink(image, context_scale) if scales == 2 else None
         stat_pixels.append(stat_sample(image, rng))
         for kind, points in groups_of_points:
             points = np.asarray(points, np.float64).reshape(-1, 2)
@@ -89,12 +103,16 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
                 continue
             patches = extract_patches(image, points, CONTEXT_PX)
             contexts.append(np.clip(patches * 255.0 + 0.5, 0, 255).astype(np.uint8))
+            if shrunk is not None:
+                coarse = extract_patches(shrunk, to_shrunk_pixels(points, image.shape, shrunk.shape), CONTEXT_PX)
+                shrunk_contexts.append(np.clip(coarse * 255.0 + 0.5, 0, 255).astype(np.uint8))
             offsets.append(nearest_offsets(points, tips))
             kinds.append(np.full(len(points), kind, np.int8))
             groups += [labelled[index].group] * len(points)
             image_index.append(np.full(len(points), index, np.int32))
     return RefinerSamples(np.concatenate(contexts), np.concatenate(offsets), np.concatenate(kinds), groups,
-                          np.concatenate(image_index), np.stack(stat_pixels))
+                          np.concatenate(image_index), np.stack(stat_pixels),
+                          np.concatenate(shrunk_contexts) if shrunk_contexts else None, context_scale)
 
 
 def stat_sample(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -122,6 +140,8 @@ class RefinerConfig:
     position_weight: float = 0.25  # of the L1 term (pixels / 4) against the cross-entropy
     other_weights: tuple[float, float, float] = (2.0, 2.0, 1.0)  # how often the other patches are of negatives, proposals, random points
     channels: int = 3
+    scales: int = 2  # 2: a two-scale refiner (also the image shrunk by context_scale, `refiner.shrink`); 1: one scale
+    context_scale: float = CONTEXT_SCALE
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -151,6 +171,12 @@ def make_patch_batch(samples: RefinerSamples, indices: Sequence[int], rng: np.ra
         affine = np.hstack([m, (centre_patch - m @ (np.array([centre_ctx, centre_ctx]) + shift))[:, None]])
         context = samples.contexts[i]
         patch = cv2.warpAffine(context, affine, (PATCH_PX, PATCH_PX), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        coarse = None
+        if samples.shrunk_contexts is not None:
+            # the same turn and scale about the same point, the shift in the shrunk image's pixels
+            coarse_affine = np.hstack([m, (centre_patch - m @ (np.array([centre_ctx, centre_ctx]) + shift / samples.context_scale))[:, None]])
+            coarse = cv2.warpAffine(samples.shrunk_contexts[i], coarse_affine, (PATCH_PX, PATCH_PX), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE)
         look = Photometry.draw(rng, patch.shape[2] if patch.ndim == 3 else 1)
         # the whole image's statistics after the same photometry (as `training.augment` does)
         pixels = samples.stat_pixels[samples.image_index[i]].reshape(1, STAT_PIXELS, -1)  # an image's shape: gains apply
@@ -158,6 +184,9 @@ def make_patch_batch(samples: RefinerSamples, indices: Sequence[int], rng: np.ra
         mean = float(stat.mean())
         stat = np.clip(look.tone(stat, mean), 0, 1)
         x = look.apply(np.power(patch.astype(np.float32) / 255.0, np.float32(look.gamma)), mean, rng)
+        if coarse is not None:
+            x_coarse = look.apply(np.power(coarse.astype(np.float32) / 255.0, np.float32(look.gamma)), mean, rng)
+            x = np.concatenate([x.reshape(PATCH_PX, PATCH_PX, -1), x_coarse.reshape(PATCH_PX, PATCH_PX, -1)], axis=-1)
         patches.append(prepare_patches(x[None], float(stat.mean()), float(np.sqrt(stat.var() + look.noise_sigma ** 2)))[0])
         offset = samples.tip_offsets[i]
         targets.append(m @ (offset - shift) if abs(offset[0]) < NO_TIP / 2 else np.full(2, NO_TIP))
@@ -182,8 +211,11 @@ def refiner_loss(logits: torch.Tensor, offsets: torch.Tensor, targets: torch.Ten
 def train_refiner(samples: RefinerSamples, config: RefinerConfig, progress: bool = False,
                   on_epoch: Callable[[int, TipPatchNet, dict[str, float]], None] | None = None) -> TipPatchNet:
     """Train a `TipPatchNet` on ``samples`` (Adam, cosine-decayed learning rate); eval mode."""
+    if config.scales not in (1, 2) or (samples.shrunk_contexts is not None) != (config.scales == 2):
+        raise ValueError(f"a {config.scales}-scale refiner needs samples {'with' if config.scales == 2 else 'without'} shrunk contexts "
+                         "(collect_samples(..., scales=config.scales))")
     torch.manual_seed(config.seed)
-    net = TipPatchNet(config.channels, REACH_PX)
+    net = TipPatchNet(config.channels * config.scales, REACH_PX)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     tips = np.flatnonzero(samples.kinds == 0)
     others = np.flatnonzero(samples.kinds != 0)
@@ -228,9 +260,11 @@ def train_refiner(samples: RefinerSamples, config: RefinerConfig, progress: bool
     return net
 
 
-def export_refiner(net: TipPatchNet, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> Path:
-    """Write the refiner as ONNX (opset 17): input ``patch`` (N, C, PATCH_PX, PATCH_PX), outputs
-    ``logit`` (N,) and ``offset`` (N, 2) in pixels; ``metadata`` into its metadata_props."""
+def export_refiner(net: TipPatchNet, path: str | os.PathLike, metadata: dict[str, Any] | None = None, scales: int = 1,
+                   context_scale: float = CONTEXT_SCALE) -> Path:
+    """Write the refiner as ONNX (opset 17): input ``patch`` (N, C·scales, PATCH_PX, PATCH_PX),
+    outputs ``logit`` (N,) and ``offset`` (N, 2) in pixels; ``metadata`` into its
+    metadata_props (``input.scales`` = 2 and ``input.context_scale`` for a two-scale refiner)."""
     import warnings
 
 
@@ -243,7 +277,9 @@ def export_refiner(net: TipPatchNet, path: str | os.PathLike, metadata: dict[str
         warnings.simplefilter("ignore")
         torch.onnx.export(net, (dummy,), str(tmp), opset_version=OPSET, input_names=["patch"], output_names=["logit", "offset"],
                           dynamic_axes={"patch": {0: "n"}, "logit": {0: "n"}, "offset": {0: "n"}}, dynamo=False)
-    meta = {"format": REFINER_FORMAT, "input.standardise": "image", **{k: str(v) for k, v in (metadata or {}).items()}}
+    two_scale = {"input.scales": "2", "input.context_scale": f"{context_scale:g}"} if scales == 2 else {}
+    meta = {"format": REFINER_FORMAT, "input.standardise": "image", **two_scale,
+            **{k: str(v) for k, v in (metadata or {}).items()}}
     return finish_onnx(tmp, path, meta)
 
 
@@ -295,9 +331,10 @@ def train_refiner_from_folder(
     if rectified_only and any(item.rectify is not None for item in labelled):
         labelled = [item for item in labelled if item.rectify is not None]
     proposer = LSTMDetector(LSTMDetector.Params(model=None if lstm_model is None else str(lstm_model), refine=False,
-                                                threshold=0.05, max_candidates=8))
+                                                threshold=TRAIN_PROPOSAL_THRESHOLD, max_candidates=TRAIN_PROPOSALS))
     t0 = time.perf_counter()
-    samples = collect_samples(labelled, proposer.detect, config.channels, seed=config.seed, progress=progress)
+    samples = collect_samples(labelled, proposer.detect, config.channels, seed=config.seed, progress=progress, scales=config.scales,
+                              context_scale=config.context_scale)
     counts = {kind: int(np.sum(samples.kinds == k)) for k, kind in enumerate(KINDS)}
     log(f"{len(samples)} patches from {len(labelled)} images of {data_dir} {counts} in {time.perf_counter() - t0:.0f} s")
 
@@ -310,7 +347,7 @@ def train_refiner_from_folder(
     seconds = time.perf_counter() - t0
     metadata: dict[str, Any] = {"seed": config.seed, "epochs": config.epochs, "images": len(labelled), "train_seconds": f"{seconds:.0f}",
                                 "proposals_from": str(proposer.model_path.name)}
-    export_refiner(net, out, metadata)
+    export_refiner(net, out, metadata, scales=config.scales, context_scale=config.context_scale)
     result: dict[str, Any] = {"out": str(out), "seconds": seconds, "patches": len(samples), "config": config.to_dict()}
     if val_dir is not None:
         from suturekit.framework.detection import evaluate_detector

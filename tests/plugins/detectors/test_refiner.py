@@ -66,7 +66,7 @@ def _dot_samples(offsets):
 def test_patch_batch_targets_follow_the_augmentation():
     offsets = [[0.5, 0.5], [8.5, -5.5], [-10.5, 3.5], [4.5, 12.5]] * 4
     samples = _dot_samples(offsets)
-    config = rt.RefinerConfig(tip_shift_px=10.0)
+    config = rt.RefinerConfig(tip_shift_px=10.0, scales=1)
     patches, targets = rt.make_patch_batch(samples, range(len(offsets)), np.random.default_rng(3), config)
     centre = (PATCH_PX - 1) / 2
     for patch, target in zip(patches.numpy(), targets.numpy()):
@@ -97,7 +97,7 @@ def trained(tmp_path_factory):
     samples.kinds[24:] = 3
     samples.tip_offsets[24:] = rt.NO_TIP
     samples.contexts[24:] = 40  # no dot: nothing to find
-    config = rt.RefinerConfig(epochs=1, samples_per_epoch=32 * 30, batch_size=32, lr=2e-3)
+    config = rt.RefinerConfig(epochs=1, samples_per_epoch=32 * 30, batch_size=32, lr=2e-3, scales=1)
     torch.set_num_threads(1)
     history = []
     net = rt.train_refiner(samples, config, on_epoch=lambda e, n, r: history.append(r))
@@ -177,3 +177,131 @@ def test_collect_samples_visits_tips_negatives_proposals_and_randoms(tmp_path):
     assert list(samples.groups) == ["g0"] * per_image + ["g1"] * per_image
     tips = samples.kinds == 0
     assert np.allclose(samples.tip_offsets[tips], 0.0)  # a tip's patch is centred on it
+
+
+# ------------------------------------------------------------------------------ two-scale refiner
+def test_shrink_maps_points_to_the_shrunk_pixels():
+    from suturekit.plugins.detectors.refiner import CONTEXT_SCALE, shrink, to_shrunk_pixels
+
+    image = np.zeros((121, 161), np.float32)
+    image[60:62, 100:102] = 1.0  # a 2x2 dot centred at (100.5, 60.5)
+    small = shrink(image)
+    assert small.shape == (round(121 / CONTEXT_SCALE), round(161 / CONTEXT_SCALE))
+    assert small.sum() == pytest.approx(image.sum() / CONTEXT_SCALE ** 2, rel=0.05)  # area averaging keeps the mass
+    ys, xs = np.mgrid[:small.shape[0], :small.shape[1]]
+    centroid = np.array([(xs * small).sum(), (ys * small).sum()]) / small.sum()
+    assert np.allclose(to_shrunk_pixels([[100.5, 60.5]], image.shape, small.shape)[0], centroid, atol=0.3)
+
+
+def test_two_scale_patches_stack_the_full_and_the_shrunk_patch():
+    from suturekit.plugins.detectors.refiner import shrink, to_shrunk_pixels, two_scale_patches
+
+    rng = np.random.default_rng(4)
+    image = rng.random((200, 260, 3)).astype(np.float32)
+    small = shrink(image)
+    centres = np.array([[120.0, 90.0], [30.5, 170.25]])
+    patches = two_scale_patches(image, small, centres)
+    assert patches.shape == (2, PATCH_PX, PATCH_PX, 6)
+    assert np.allclose(patches[..., :3], extract_patches(image, centres))
+    assert np.allclose(patches[..., 3:], extract_patches(small, to_shrunk_pixels(centres, image.shape, small.shape)))
+    grey = two_scale_patches(image[..., 0], shrink(image[..., 0]), centres)
+    assert grey.shape == (2, PATCH_PX, PATCH_PX, 2)
+
+
+def test_two_scale_batch_targets_follow_the_augmentation_in_both_scales():
+    from suturekit.plugins.detectors.refiner import CONTEXT_SCALE
+
+    offsets = [[0.5, 0.5], [8.5, -5.5], [-10.5, 3.5], [4.5, 12.5]] * 4
+    samples = _dot_samples(offsets)
+    # the shrunk context: the same dot at half the offset
+    samples.shrunk_contexts = _dot_samples(np.asarray(offsets) / CONTEXT_SCALE).contexts
+    config = rt.RefinerConfig(tip_shift_px=10.0, scales=2)
+    patches, targets = rt.make_patch_batch(samples, range(len(offsets)), np.random.default_rng(3), config)
+    assert patches.shape == (len(offsets), 6, PATCH_PX, PATCH_PX)
+    centre = (PATCH_PX - 1) / 2
+    for patch, target in zip(patches.numpy(), targets.numpy()):
+        for channels, scale in ((slice(0, 3), 1), (slice(3, 6), CONTEXT_SCALE)):
+            brightness = patch[channels].mean(axis=0)
+            y, x = np.unravel_index(np.argmax(brightness), brightness.shape)
+            assert np.hypot(x - (centre + target[0] / scale), y - (centre + target[1] / scale)) <= 2.0
+
+
+def test_two_scale_refiner_trains_exports_and_refines(tmp_path):
+    from suturekit.plugins.detectors.refiner import CONTEXT_SCALE
+
+    rng = np.random.default_rng(0)
+    offsets = rng.uniform(-12, 12, size=(32, 2))
+    samples = _dot_samples(offsets)
+    samples.shrunk_contexts = _dot_samples(offsets / CONTEXT_SCALE).contexts
+    config = rt.RefinerConfig(epochs=1, samples_per_epoch=32 * 4, batch_size=32, scales=2)
+    torch.set_num_threads(1)
+    net = rt.train_refiner(samples, config)
+    assert net.config["in_channels"] == 6
+    path = rt.export_refiner(net, tmp_path / "two.onnx", scales=2)
+    refiner = TipRefiner(path)
+    assert refiner.scales == 2 and refiner.channels == 3 and refiner.metadata["input.scales"] == "2"
+    assert refiner.context_scale == CONTEXT_SCALE
+    x = np.random.default_rng(2).normal(size=(3, 6, PATCH_PX, PATCH_PX)).astype(np.float32)
+    logit, offset = refiner.session.run(None, {refiner.input_name: x})
+    with torch.no_grad():
+        t_logit, t_offset = net(torch.from_numpy(x))
+    assert np.abs(logit - t_logit.numpy()).max() <= 1e-4 and np.abs(offset - t_offset.numpy()).max() <= 1e-4
+    out = refiner.refine(np.full((120, 160, 3), 0.2, np.float32), np.array([[50.0, 60.0, 0.9], [100.0, 40.0, 0.5]]))
+    assert out.shape == (2, 3) and np.all(np.diff(out[:, 2]) <= 0)
+    with pytest.raises(ValueError, match="shrunk contexts"):
+        rt.train_refiner(_dot_samples(offsets), config)  # no shrunk contexts for a two-scale refiner
+    # a one-scale file is still read as one
+    single = rt.export_refiner(net.__class__(3, rt.REACH_PX).eval(), tmp_path / "one.onnx")
+    assert TipRefiner(single).scales == 1
+
+
+def test_collect_samples_with_two_scales_keeps_shrunk_contexts(tmp_path):
+    import cv2
+    from suturekit.plugins.detectors.labels import LabelledImage
+    from suturekit.plugins.detectors.refiner import shrink, to_shrunk_pixels
+
+    rng = np.random.default_rng(0)
+    path = tmp_path / "img.png"
+    raw = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    cv2.imwrite(str(path), raw)
+    labelled = [LabelledImage(path, np.array([[40.0, 50.0]]), group="g", negatives=np.array([[100.0, 60.0]]))]
+    samples = rt.collect_samples(labelled, None, randoms=1, seed=0, scales=2)
+    assert samples.shrunk_contexts is not None and samples.shrunk_contexts.shape == samples.contexts.shape
+    small = shrink(raw.astype(np.float32) / 255.0)
+    c = rt.CONTEXT_PX // 2  # the context's centre lies between its pixels c - 1 and c
+    x, y = to_shrunk_pixels([[40.0, 50.0]], raw.shape, small.shape)[0]
+    tip = np.flatnonzero(samples.kinds == 0)[0]
+    # the context's central 2x2 pixels interpolate the shrunk image around the tip's place
+    expected = cv2.getRectSubPix(small, (4, 4), (float(x), float(y))) * 255
+    assert np.allclose(samples.shrunk_contexts[tip, c - 2:c + 2, c - 2:c + 2], expected, atol=2)
+    assert rt.collect_samples(labelled, None, randoms=1, seed=0).shrunk_contexts is None
+
+
+def test_weigh_by_prior_lowers_the_odds_of_unlikely_proposals():
+    from suturekit.plugins.detectors.refiner import weigh_by_prior
+
+    p = np.array([0.9, 0.9, 0.5, 0.2])
+    prior = np.array([1.0, 0.01, 0.5, 0.9])
+    assert np.allclose(weigh_by_prior(p, prior, 0.0), p)
+    weighed = weigh_by_prior(p, prior, 0.5)
+    assert weighed[0] == pytest.approx(0.9)  # a certain proposal keeps its probability
+    # log-odds move by weight * log(prior): 0.9 -> logit 2.197 - 0.5 * 4.605
+    assert weighed[1] == pytest.approx(1 / (1 + np.exp(-(np.log(9) + 0.5 * np.log(0.01)))))
+    assert np.all(weighed <= p + 1e-12) and weighed[1] < 0.5 < p[1]
+    assert np.all(np.isfinite(weigh_by_prior(p, np.zeros(4), 1.0)))  # a zero prior does not blow up
+
+
+def test_refine_weighs_by_the_candidates_own_confidence(trained):
+    from suturekit.plugins.detectors.refiner import weigh_by_prior
+
+    _, path, _, _ = trained
+    refiner = TipRefiner(path)
+    image = np.random.default_rng(5).random((120, 160, 3)).astype(np.float32)
+    candidates = np.array([[50.0, 60.0, 0.9], [100.0, 40.0, 0.02], [30.0, 90.0, 0.5]])
+    # each candidate's looks are its own: refined alone, it moves to the same point
+    alone = np.vstack([refiner.refine(image, candidates[i:i + 1]) for i in range(len(candidates))])
+    expected = np.column_stack([alone[:, :2], weigh_by_prior(alone[:, 2], candidates[:, 2], 0.7)])
+    expected = expected[np.argsort(-expected[:, 2], kind="stable")]
+    weighed = refiner.refine(image, candidates, prior_weight=0.7)
+    assert np.allclose(weighed, expected, atol=1e-5)
+    assert np.allclose(np.sort(refiner.refine(image, candidates)[:, 2]), np.sort(alone[:, 2]), atol=1e-6)
