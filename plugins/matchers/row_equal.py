@@ -6,7 +6,11 @@ rectified row: the nearest sample by row, without interpolation, as the paper do
 meets the right centreline several times (each crossing is a local minimum of the row distance),
 the first crossing after the previous key point's match is taken, which keeps the order along
 the thread; if none lies after it, the nearest by row. Key points whose nearest right sample is
-more than ``max_row_gap_px`` rows away are left out.
+more than ``max_row_gap_px`` rows away are left out, and so are crossings whose relative place
+along the right centreline (0 at the tip, 1 at the end) differs from the key point's along the
+left one by more than ``max_arc_gap``: a tip whose row lies just outside the other view's
+(a detector a pixel or two off) would otherwise pair with the far part of the thread where it
+comes back to that row, and the order rule would carry the error down the whole thread.
 
 `match_row_equal` is the pure function; `RowEqual` the plugin. The sub-pixel, order-optimal
 variant is `suturekit.plugins.matchers.interpolated`.
@@ -21,7 +25,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Matcher, Params, StageContext
 
-from .polyline import clean_polyline
+from .polyline import arc_length, clean_polyline
 
 
 def keypoint_indices(count: int, keypoints: int) -> np.ndarray:
@@ -47,8 +51,15 @@ def _row_minima(row_distance: np.ndarray) -> np.ndarray:
     return starts[lower_than_prev & lower_than_next]
 
 
+def _relative_arc(points: np.ndarray) -> np.ndarray:
+    """Each sample's arc length from the first, as a fraction of the whole (0 for a single point)."""
+    arc = arc_length(points)
+    return arc / arc[-1] if arc[-1] > 0 else np.zeros(len(points))
+
+
 def match_row_equal(
-    left: np.ndarray, right: np.ndarray, *, keypoints: int = 60, max_row_gap_px: float = 1.0
+    left: np.ndarray, right: np.ndarray, *, keypoints: int = 60, max_row_gap_px: float = 1.0,
+    max_arc_gap: float | None = 0.25,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pair ``keypoints`` left samples with right samples on the same rectified row.
 
@@ -57,12 +68,15 @@ def match_row_equal(
     L, R = clean_polyline(left), clean_polyline(right)
     if len(L) == 0 or len(R) == 0:
         return np.empty((0, 2)), np.empty((0, 2))
+    place_left, place_right = _relative_arc(L), _relative_arc(R)
     pairs_left, pairs_right = [], []
     previous = -1
     for i in keypoint_indices(len(L), keypoints):
         row_distance = np.abs(R[:, 1] - L[i, 1])
         candidates = _row_minima(row_distance)
         candidates = candidates[row_distance[candidates] <= max_row_gap_px]
+        if max_arc_gap is not None:
+            candidates = candidates[np.abs(place_right[candidates] - place_left[i]) <= max_arc_gap]
         if len(candidates) == 0:
             continue
         after = candidates[candidates > previous]
@@ -80,6 +94,9 @@ class RowEqualParams(Params):
     max_row_gap_px: float = Field(
         1.0, gt=0, le=20, description="a key point pairs only with a right sample at most this many rows away"
     )
+    max_arc_gap: float | None = Field(
+        0.25, gt=0, le=1, description="and only with one whose relative place along the right centreline (0 tip, 1 end) is within this of the key point's along the left (None: anywhere, the paper's rule)"
+    )
 
 
 class RowEqual(Matcher):
@@ -93,6 +110,7 @@ class RowEqual(Matcher):
         left, right = match_row_equal(
             centerline["left"], centerline["right"],
             keypoints=self.params.keypoints, max_row_gap_px=self.params.max_row_gap_px,
+            max_arc_gap=self.params.max_arc_gap,
         )
         if len(left) < 2:
             raise ReconstructionError(

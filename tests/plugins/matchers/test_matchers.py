@@ -248,3 +248,24 @@ def test_interpolated_drops_a_left_overshoot_that_the_right_view_does_not_see():
     # Without the check the overshoot is extrapolated (max_extrapolation_px = 30 of it).
     unchecked = match_interpolated(long_left, right, max_right_offset_px=None)
     assert arc_length(unchecked.left)[-1] > arc_length(left)[-1] + 25.0
+
+
+def test_row_equal_does_not_pair_a_tip_off_the_rows_with_the_far_part_of_the_thread():
+    # The thread rises from its tip at row 300 to row 100 and comes back down to row 320. The left
+    # tip lies 1.5 rows below the right one (a detector off by a pixel or two), so its row is met
+    # by the right centreline only near the far end: pairing it there, the order rule would carry
+    # the error down the thread. Relative places along the arc keep it out.
+    left, right, true_d = rectified_pair(
+        x=lambda u: 600 + 200 * u,
+        y=lambda u: 300 - 220 * np.sin(np.pi * u) + 20 * u,
+        d=lambda u: 300 + 10 * u,
+    )
+    left = left.copy()
+    left[0, 1] += 1.5
+    a, b = match_row_equal(left, right, keypoints=40)
+    error = (a[:, 0] - b[:, 0]) - true_disparity_at(left, true_d, a)
+    assert len(a) == 39 and np.max(np.abs(error[:10])) < 0.5  # the tip is left out, the rest pairs
+    assert np.median(np.abs(error)) < 0.5  # (row matching is coarse where the thread turns flat)
+    c, d = match_row_equal(left, right, keypoints=40, max_arc_gap=None)  # the unguarded rule
+    wrong = (c[:, 0] - d[:, 0]) - true_disparity_at(left, true_d, c)
+    assert abs(wrong[0]) > 50.0  # the tip paired with the far end
