@@ -57,7 +57,7 @@ class TracerParams(Params):
     hook_turn_deg: float = Field(25.0, gt=0, le=180, description="a hook turns by more than this between 8 px chords (the synthetic threads turn by at most 15° in their last 25 px)")
     end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
-    anchor_tip: bool = Field(True, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points)")
+    anchor_tip: bool = Field(False, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points); off: the paper's back propagation down to the tip's pixel")
 
 
 def check_inputs(

@@ -189,7 +189,7 @@ def test_the_centreline_starts_at_the_given_sub_pixel_tip(trace):
     response = ridge_response(SHAPE, thread)
     time = grid_arrival(ridge_cost(response), (10, 30))
     tip = np.array([10.4, 30.3])  # the arrival map starts from its pixel
-    anchored = trace(time, response, response > 0.2, tip)
+    anchored = trace(time, response, response > 0.2, tip, anchor_tip=True)
     np.testing.assert_allclose(anchored.centerline[0], tip)
-    loose = trace(time, response, response > 0.2, tip, anchor_tip=False)
+    loose = trace(time, response, response > 0.2, tip)  # the default: the paper's
     assert np.hypot(*(loose.centerline[0] - tip)) > 0.1
