@@ -208,10 +208,10 @@ def local_polarity(gray: np.ndarray, tip: np.ndarray, polarity: str,
     gray = np.asarray(gray, dtype=np.float32)
     if level is None:
         level = thread_level(gray, tip, polarity)
-    ring = _ring(gray, tip)
-    if level is None or ring is None:
+    contrast = tip_contrast(gray, tip, polarity, level) if level is not None else None
+    if contrast is None:
         return None
-    margin = LOCAL_FLIP_MARGIN * abs(float(np.median(ring)) - level)
+    margin = LOCAL_FLIP_MARGIN * contrast
     height, width = gray.shape
     step = _LOCAL_BACKGROUND_STEP if min(height, width) >= 8 * _LOCAL_BACKGROUND_STEP else 1
     small = cv2.resize(gray, (max(1, width // step), max(1, height // step)), interpolation=cv2.INTER_AREA)
