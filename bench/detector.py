@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 from suturekit.framework.calibration import load_calibration
 from suturekit.framework.detection import evaluate_detector
+from suturekit.framework.errors import UsageError
 from suturekit.framework.io import load_image
+from suturekit.framework.pipeline import parse_assignments
 from suturekit.framework.plugin import StageContext
 from suturekit.framework.stereo import Rectification
 from suturekit.plugins.detectors.lstm import LSTMDetector, prepare_image
@@ -43,15 +45,12 @@ def timing(detector: LSTMDetector, image: np.ndarray, ctx: StageContext | None, 
     return statistics.median(session_times), statistics.median(detect_times)
 
 
-def parse_params(pairs: list[str]) -> dict[str, str]:
-    """``NAME=VALUE`` strings as a dict (pydantic converts the values to the fields' types)."""
-    out = {}
-    for pair in pairs:
-        name, sep, value = pair.partition("=")
-        if not sep or not name.strip():
-            raise SystemExit(f"--param {pair!r}: expected NAME=VALUE")
-        out[name.strip()] = value.strip()
-    return out
+
+def _params(parser: argparse.ArgumentParser, pairs: list[str]) -> dict:
+    try:
+        return parse_assignments(pairs, "--param")
+    except UsageError as exc:
+        parser.error(str(exc))
 
 
 def main() -> None:
@@ -72,7 +71,7 @@ def main() -> None:
 
         generate_dataset(args.data, args.generate, args.seed, progress=True)
     params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop,
-                                 **parse_params(args.param))
+                                 **_params(parser, args.param))
     detector = LSTMDetector(params)
     result = evaluate_detector(args.data, detector, progress=True)
     refiner = f" + refiner {detector.refiner.path} ({detector.refiner.path.stat().st_size / 1e6:.2f} MB)" if detector.refiner else ""

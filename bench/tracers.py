@@ -12,7 +12,6 @@ means are over the successful traces; time is the tracer alone, best of 3.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from helpers.tracer_scenes import STOPS, OutOfFrame, prepare_view, scores
-from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.errors import ReconstructionError, UsageError
+from suturekit.framework.pipeline import parse_assignments
 from suturekit.framework.synth import SCENARIOS, generate_scene
 from suturekit.plugins.tracers import trace_front_back, trace_geodesic
 
@@ -43,7 +43,7 @@ def main() -> None:
     parser.add_argument("--threshold", type=float, help="mask threshold on the response (default: the filter's)")
     parser.add_argument("--grey", choices=("luma", "contrast"), help="grey conversion (default: the filter's)")
     parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
-                        help="any other Frangi parameter, e.g. --filter c=10 (a JSON value; repeatable)")
+                        help="any other Frangi parameter, e.g. --filter c=10 (a TOML value, as --set reads it; repeatable)")
     parser.add_argument("--stop", choices=STOPS, default="component", help="solver early stop: the mask component holding the tip, as the solver plugins do (default), or the whole mask")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     args = parser.parse_args()
@@ -56,14 +56,10 @@ def main() -> None:
                      ("threshold", args.threshold), ("grey", args.grey))
         if v is not None
     }
-    for item in args.filter:
-        key, sep, value = item.partition("=")
-        if not sep:
-            parser.error(f"--filter wants KEY=VALUE, got {item!r}")
-        try:
-            filter_params[key] = json.loads(value)
-        except json.JSONDecodeError:
-            filter_params[key] = value
+    try:
+        filter_params.update(parse_assignments(args.filter, "--filter"))
+    except UsageError as exc:
+        parser.error(str(exc))
     for scenario in args.scenario or SCENARIOS:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k

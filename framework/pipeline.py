@@ -187,6 +187,19 @@ def parse_value(text: str) -> Any:
         return text
 
 
+def parse_assignments(pairs: list[str], option: str) -> dict[str, Any]:
+    """``NAME=VALUE`` strings (a script's repeatable option, e.g. a benchmark's ``--param``) as a
+    dict, each value read as `parse_value` reads a ``--set`` value; a malformed one is a
+    `UsageError` naming ``option``."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"{option} {pair!r}: expected NAME=VALUE")
+        out[name.strip()] = parse_value(value.strip())
+    return out
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "") -> dict[str, Any]:
     """Apply ``stage.param=value`` (or ``stage.plugin=name``, ``rectify.x=v``, ``reconstruct.x=v``)."""
     if not overrides:

@@ -168,3 +168,13 @@ def test_malformed_and_non_utf8_files(tmp_path, fake_plugins):
         load_pipeline(latin, registry=fake_plugins)
     with pytest.raises(UsageError, match="pipeline not found"):
         load_pipeline(tmp_path / "nope.toml", registry=fake_plugins)
+
+
+def test_parse_assignments_reads_values_as_set_does_and_names_the_option():
+    from suturekit.framework.pipeline import parse_assignments
+
+    assert parse_assignments(["c_tip=0.5", "refine=false", " sigmas = [1, 2]", "model=/tmp/m.onnx"], "--param") == {
+        "c_tip": 0.5, "refine": False, "sigmas": [1, 2], "model": "/tmp/m.onnx",
+    }
+    with pytest.raises(UsageError, match="--filter 'c_tip': expected NAME=VALUE"):
+        parse_assignments(["c_tip"], "--filter")
