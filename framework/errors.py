@@ -8,9 +8,15 @@ from __future__ import annotations
 
 
 class SuturekitError(Exception):
-    """Base of every error the command line turns into one line on stderr."""
+    """Base of every error the command line turns into one line on stderr.
+
+    ``detected_tips_px``: when a run fails after its detector stage, the tips that stage chose
+    (``{"left": [x, y], "right": [x, y]}``, original pixels), so that detection can be scored
+    without a result.json; None when the run failed before (or in) the detector.
+    """
 
     exit_status = 1
+    detected_tips_px: dict[str, list[float]] | None = None
 
 
 class UsageError(SuturekitError, ValueError):

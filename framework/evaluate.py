@@ -66,6 +66,9 @@ def run_scene(
         output = runner.run(left, right, calib)
     except (ReconstructionError, SuturekitError) as exc:
         row.update(score(None, truth), error=str(exc), exit_status=exc.exit_status)
+        if row.get("learned_tip") and exc.detected_tips_px is not None:
+            # a later stage failed: the detector's own tips still count for the detection scores
+            row["detected_tip_px"] = exc.detected_tips_px
         row["time_s"] = time.perf_counter() - t0
         return row
     row.update(score(output.result, truth, rng_seed=score_seed))
@@ -80,7 +83,8 @@ def run_scene(
 def detection_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
     """Precision, recall, F1 (IoU >= 0.5 with the paper's 32 px boxes, Table II) and the median
     tip error of the chosen tips, per scenario and overall; None when no row has a learned tip.
-    A run that failed before giving a tip counts as a missed tip."""
+    The tips are the detector's (``detected_tip_px``), kept also when a later stage failed; a run
+    that failed before its detector gave a tip counts as a missed tip."""
     from .detection import detection_scores
 
     scored = [r for r in rows if r.get("learned_tip") and "image_size" in r]
@@ -95,7 +99,7 @@ def detection_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
                     preds.append(np.array([[*r["detected_tip_px"][v], 1.0]]))
                     truths.append(np.array([r["truth_tip_px"][v]]))
                     sizes.append(tuple(r["image_size"]))
-                else:  # the run failed before giving a tip
+                else:  # the run failed before its detector gave a tip
                     preds.append(np.zeros((0, 3)))
                     truths.append(np.array([r["truth_tip_px"][v]]))
                     sizes.append(tuple(r["image_size"]))

@@ -89,7 +89,6 @@ class Runner:
         recording: RunRecording | None = None,
         pair_index: int = 0,
     ) -> RunOutput:
-        from .reconstruct import reconstruct
         from .stereo import Rectification
 
         recording = recording or RunRecording(None)
@@ -108,6 +107,26 @@ class Runner:
                 recording.log_image(v, images[v])
 
         outputs: dict[tuple[str, str | None], dict[str, Any]] = {("input", v): {"image": images[v]} for v in VIEWS}
+        try:
+            points_mm, length_mm = self._run_stages(outputs, images, rect, recording, timings)
+        except SuturekitError as exc:
+            # no result.json on failure (the contract), but what the detector found is kept
+            if exc.detected_tips_px is None:
+                exc.detected_tips_px = self._detected_tips(outputs, rect)
+            raise
+        timings["total"] = time.perf_counter() - t_start
+
+        result = self._result(outputs, rect, points_mm, length_mm, timings)
+        return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect, pipeline=pipeline)
+
+    def _run_stages(
+        self, outputs: dict, images: dict[str, np.ndarray], rect: Any, recording: RunRecording, timings: dict[str, float]
+    ) -> tuple[np.ndarray, float]:
+        """Every stage in order, then the triangulation; ``outputs`` and ``timings`` filled as
+        they go (so a failure leaves what came before it)."""
+        from .reconstruct import reconstruct
+
+        pipeline = self.pipeline
         height, width = images["left"].shape[:2]
         for name in pipeline.order:
             stage = pipeline.stages[name]
@@ -161,10 +180,15 @@ class Runner:
         if recording.enabled:
             keypoints = _keypoints_3d(matched, rect)
             recording.log_world(points_mm, keypoints)
-        timings["total"] = time.perf_counter() - t_start
+        return points_mm, length_mm
 
-        result = self._result(outputs, rect, points_mm, length_mm, timings)
-        return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect, pipeline=pipeline)
+    def _detected_tips(self, outputs: dict, rect: Any) -> dict[str, list[float]] | None:
+        """The detector stage's tips in original pixels (as result.json gives them); None when
+        that stage has not finished."""
+        detector = self.pipeline.stage_of_kind("detector").name
+        if not all((detector, v) in outputs for v in VIEWS):
+            return None
+        return {v: _round(rect.to_original(np.asarray(outputs[(detector, v)]["tip"], np.float64)[None], v)[0]) for v in VIEWS}
 
     # --------------------------------------------------------------------------------- helpers
     def _map(self, fn: Any, items: list[Any]) -> list[Any]:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from suturekit.framework.cli import main
 
 
@@ -50,3 +52,45 @@ def test_detection_summary_counts_misses_and_failures():
     assert overall["images"] == 4 and overall["true_positives"] == 1 and overall["false_negatives"] == 3
     assert overall["median_tip_error_px"] == 1.0
     assert detection_summary([{"scenario": "x", "exit_status": 0}]) is None
+
+
+def _failing_scene(folder):
+    """A scene of the test plugins' world whose reconstruction fails after the detector found both
+    tips: the right tip lies right of the left one (negative disparity)."""
+    from helpers.scenes import write_pair
+
+    write_pair(folder)
+    truth = {"scenario": "light", "seed": 0, "length_mm": 10.0,
+             "left": {"tip_px": [100.0, 120.0]}, "right": {"tip_px": [140.0, 120.0]}}
+    (folder / "truth.json").write_text(json.dumps(truth))
+    return folder
+
+
+def test_a_scene_failing_after_detection_keeps_its_detected_tips(tmp_path, fake_plugins, fake_pipeline):
+    from suturekit.framework.evaluate import detection_summary, run_scene
+    from suturekit.framework.pipeline import load_pipeline
+
+    scene = _failing_scene(tmp_path / "scene")
+    pipeline = load_pipeline(fake_pipeline, ["detect.right=[140.0, 120.0]"], registry=fake_plugins)
+    row = run_scene(scene, lambda truth: pipeline)
+    assert row["exit_status"] == 1 and "reconstruct" in row["error"] and not row["success"]
+    for view, expected in (("left", [100.0, 120.0]), ("right", [140.0, 120.0])):
+        assert np.allclose(row["detected_tip_px"][view], expected, atol=0.5)
+    det = detection_summary([row])
+    assert det["overall"]["true_positives"] == 2 and det["overall"]["false_negatives"] == 0
+    assert det["scenarios"]["light"]["f1"] == 1.0
+
+
+def test_a_scene_failing_in_the_detector_counts_as_missed(tmp_path, fake_plugins, fake_pipeline, monkeypatch):
+    from helpers.fakeplugins import FixedTip
+    from suturekit.framework.evaluate import detection_summary, run_scene
+    from suturekit.framework.pipeline import load_pipeline
+
+    scene = _failing_scene(tmp_path / "scene")
+    found = FixedTip.detect
+    # no candidate in the right view: the detector stage itself fails, before any tip is chosen
+    monkeypatch.setattr(FixedTip, "detect", lambda self, image, ctx: found(self, image, ctx)[:0] if ctx.view == "right" else found(self, image, ctx))
+    pipeline = load_pipeline(fake_pipeline, registry=fake_plugins)
+    row = run_scene(scene, lambda truth: pipeline)
+    assert row["exit_status"] == 1 and "detect[right]" in row["error"] and "detected_tip_px" not in row
+    assert detection_summary([row])["overall"]["false_negatives"] == 2
