@@ -81,6 +81,24 @@ def test_a_scene_failing_after_detection_keeps_its_detected_tips(tmp_path, fake_
     assert det["scenarios"]["light"]["f1"] == 1.0
 
 
+def test_a_scene_whose_tracing_fails_counts_its_detected_tips(tmp_path, fake_plugins, fake_pipeline, monkeypatch):
+    from helpers.fakeplugins import StraightTracer
+    from suturekit.framework.errors import ReconstructionError
+    from suturekit.framework.evaluate import detection_summary, run_scene
+    from suturekit.framework.pipeline import load_pipeline
+
+    def lost(self, inputs, ctx):
+        raise ReconstructionError("the thread is lost")
+
+    monkeypatch.setattr(StraightTracer, "run", lost)
+    scene = _failing_scene(tmp_path / "scene")
+    pipeline = load_pipeline(fake_pipeline, ["detect.right=[140.0, 120.0]"], registry=fake_plugins)
+    row = run_scene(scene, lambda truth: pipeline)
+    assert row["exit_status"] == 1 and row["error"].startswith("trace[") and "the thread is lost" in row["error"]
+    det = detection_summary([row])
+    assert det["overall"]["true_positives"] == 2 and det["overall"]["f1"] == 1.0
+
+
 def test_a_scene_failing_in_the_detector_counts_as_missed(tmp_path, fake_plugins, fake_pipeline, monkeypatch):
     from helpers.fakeplugins import FixedTip
     from suturekit.framework.evaluate import detection_summary, run_scene
