@@ -1,4 +1,4 @@
-"""Small image conversions shared by the stages: grey conversion and thread polarity."""
+"""Small image operations shared by the stages: grey conversion, thread polarity, sub-pixel sampling."""
 
 from __future__ import annotations
 
@@ -229,3 +229,24 @@ def _ring(gray: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
         return None
     ring = window[0][_ring_of(window[1])]
     return ring if ring.size else None
+
+
+def sample_cubic(field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``field`` (HxW) at sub-pixel (x, y) ``points`` (..., 2) by cubic convolution (OpenCV's 4x4
+    kernel), edges replicated; float32 of the points' leading shape. Smoother than bilinear,
+    whose kinks at pixel centres pull a fitted peak or minimum towards the nearest pixel. The
+    kernel (a = -0.75) is exact on pixels and halfway between them; elsewhere it leans a linear
+    ramp's value by up to 0.05 px."""
+    points = np.asarray(points, dtype=np.float32)
+    shape = points.shape[:-1]
+    flat = points.reshape(-1, 2)
+    width = 1024  # OpenCV maps must stay under 32767 rows and columns
+    rows = max(-(-len(flat) // width), 1)
+    grid = np.zeros((rows * width, 2), np.float32)
+    grid[: len(flat)] = flat
+    grid = grid.reshape(rows, width, 2)
+    values = cv2.remap(
+        np.asarray(field, dtype=np.float32), grid[..., 0], grid[..., 1], cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    return values.reshape(-1)[: len(flat)].reshape(shape)

@@ -38,9 +38,11 @@ import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.plugin import Matcher, Params, StageContext
+from suturekit.framework.plugin import Input, Matcher, Params, StageContext
+from suturekit.framework.types import IMAGE
 from suturekit.framework.scoring import point_to_polyline_distances
 
+from .photometric import refine_disparity
 from .polyline import (
     arc_length,
     clean_polyline,
@@ -374,6 +376,13 @@ class InterpolatedParams(Params):
     max_right_offset_px: float | None = Field(
         3.0, gt=0, description="an interpolated disparity must put its right point within this many px of the right centreline (a left trace that runs on past the right one's end has no partner there); None: not checked"
     )
+    photometric: bool = Field(
+        False, description="then measure the disparity along the thread by comparing the two rectified images (`photometric.refine_disparity`), so the right view's tracing error does not enter it; off: the row crossings' disparity"
+    )
+    photometric_along_px: float = Field(6.0, gt=0, le=50, description="with photometric: the compared patch reaches this far (px) either way along the thread")
+    photometric_across_px: float = Field(4.0, gt=0, le=50, description="with photometric: and this far either way across it (the thread's half-width and a margin)")
+    photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
+    photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
 
 
 class Interpolated(Matcher):
@@ -381,6 +390,10 @@ class Interpolated(Matcher):
 
     name = "interpolated"
     Params = InterpolatedParams
+    inputs = {
+        **Matcher.inputs,
+        "image": Input(IMAGE, "input.image", "both rectified images (for photometric)", optional=True),
+    }
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
         centerline = inputs["centerline"]
@@ -400,7 +413,19 @@ class Interpolated(Matcher):
                 stage=ctx.stage,
             )
         ctx.log("interpolated", result.left[result.interpolated])
-        return {"left": result.left, "right": result.right}
+        right = result.right
+        if p.photometric:
+            images = inputs.get("image")
+            if not images:
+                raise ReconstructionError("photometric refinement needs both rectified images (input 'image')", stage=ctx.stage)
+            disparity, measured = refine_disparity(
+                images["left"], images["right"], result.left, result.left[:, 0] - result.right[:, 0],
+                along_px=p.photometric_along_px, across_px=p.photometric_across_px,
+                search_px=p.photometric_search_px, min_slope=p.photometric_min_slope,
+            )
+            right = np.column_stack([result.left[:, 0] - disparity, result.left[:, 1]])
+            ctx.log("photometric", result.left[measured])
+        return {"left": result.left, "right": right}
 
 
 @hookimpl

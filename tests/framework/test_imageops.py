@@ -118,3 +118,21 @@ def test_tip_contrast_is_the_threads_level_against_its_ring():
     assert tip_contrast(image, tip, "dark") == pytest.approx(0.15, abs=1e-6)
     assert tip_contrast(image, tip, "dark", level=0.5) == pytest.approx(0.1, abs=1e-6)
     assert tip_contrast(image, np.array([-500.0, 900.0]), "dark") is None
+
+
+def test_sample_cubic_is_exact_on_pixels_and_halfway_along_a_ramp():
+    from suturekit.framework.imageops import sample_cubic
+
+    rng = np.random.default_rng(3)
+    field = rng.random((20, 30)).astype(np.float32)
+    on_pixels = np.array([[0, 0], [29, 19], [7, 11]], np.float64)
+    np.testing.assert_allclose(sample_cubic(field, on_pixels), field[[0, 19, 11], [0, 29, 7]], atol=1e-5)
+    ramp = np.tile(np.arange(30, dtype=np.float32) * 0.5, (20, 1))  # 0.5 per column
+    # halfway between pixels (where OpenCV's kernel, a = -0.75, is symmetric and so exact on a ramp)
+    between = np.array([[[3.5, 5.0], [10.5, 7.5]]])  # (1, 2, 2): the leading shape is kept
+    values = sample_cubic(ramp, between)
+    assert values.shape == (1, 2)
+    np.testing.assert_allclose(values, [[1.75, 5.25]], atol=1e-4)
+    # elsewhere it leans by at most ~0.05 px
+    quarter = sample_cubic(ramp, np.array([[3.25, 5.0]]))
+    assert abs(quarter[0] / 0.5 - 3.25) < 0.06

@@ -1,0 +1,110 @@
+"""Photometric disparity refinement: the disparity along the thread from the images themselves.
+
+Row matching (Fig. 7) pairs two centrelines traced independently, so each view's sub-pixel
+tracing error enters the disparity: a few tenths of a pixel that wander slowly along the thread
+(the response's ridge is pulled by the shading and the shadow beside the thread, differently in
+each view), and depth magnifies them (Z = f·b/d, eq. 23). The thread looks almost the same in
+both rectified views, so the disparity can instead be measured by comparing the images: a patch
+that follows the thread round each left point is compared with the right image shifted along the
+row, and the shift with the least difference is the disparity there.
+
+The patch is an oriented strip, ``along_px`` either way along the thread's tangent and
+``across_px`` either way across it (the thread and a margin of background). Each channel is
+compared after removing the patch's mean (a brightness offset between the views costs
+nothing): the zero-mean sum of squared differences, over shifts of ``step_px`` within
+``search_px`` of the given disparity, and a parabola through the best shift and its neighbours
+gives the sub-pixel minimum. Where the thread runs along the rows (|dy/ds| below ``min_slope``)
+a row shift slides the patch along the thread and changes little (the aperture problem); there,
+and where the minimum lies at the edge of the search or is not a strict minimum, the correction
+is interpolated along the thread from its neighbours.
+
+`refine_disparity` is the pure function; the interpolated matcher uses it with ``photometric``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from suturekit.framework.imageops import sample_cubic
+
+
+def _channels(image: np.ndarray) -> list[np.ndarray]:
+    image = np.asarray(image)
+    scale = 1.0 / 255 if image.dtype == np.uint8 else (1.0 / 65535 if image.dtype == np.uint16 else 1.0)
+    image = image.astype(np.float32) * np.float32(scale)
+    return [image] if image.ndim == 2 else [np.ascontiguousarray(image[..., c]) for c in range(image.shape[2])]
+
+
+def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
+    """Unit tangents from chords ``chord`` samples either way (steadier than neighbours)."""
+    n = len(points)
+    ahead = points[np.minimum(np.arange(n) + chord, n - 1)]
+    behind = points[np.maximum(np.arange(n) - chord, 0)]
+    tangent = ahead - behind
+    norm = np.hypot(tangent[:, 0], tangent[:, 1])
+    norm[norm == 0] = 1.0
+    return tangent / norm[:, None]
+
+
+def refine_disparity(
+    left_image: np.ndarray,
+    right_image: np.ndarray,
+    left_points: np.ndarray,
+    disparity: np.ndarray,
+    *,
+    along_px: float = 6.0,
+    across_px: float = 4.0,
+    search_px: float = 3.0,
+    step_px: float = 0.5,
+    across_step_px: float = 1.0,
+    min_slope: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The disparity at each left point (rectified (x, y), ordered along the thread) measured by
+    comparing the two rectified images, starting from ``disparity`` (the row matches').
+
+    Returns (disparity, measured): ``measured`` is True where the images gave the disparity;
+    elsewhere the correction (new minus given) is interpolated along the thread from the
+    measured points (the given disparity is returned unchanged when fewer than two are).
+    """
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    given = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    if len(points) != len(given):
+        raise ValueError(f"{len(points)} points but {len(given)} disparities")
+    if len(points) < 2:
+        return given.copy(), np.zeros(len(points), dtype=bool)
+    tangent = _tangents(points)
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    along = np.arange(-along_px, along_px + 1e-9, 1.0)
+    across = np.arange(-across_px, across_px + 1e-9, across_step_px)
+    a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
+    patch = (points[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
+    shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
+    # every shifted patch at once: (N, K, P) sample points in the right image
+    moved = np.repeat(patch[:, None], len(shifts), axis=1)
+    moved[..., 0] -= (given[:, None] + shifts[None, :]).astype(np.float32)[..., None]
+    # only the images' region round the thread is converted and sampled (a margin for the
+    # cubic kernel's reach, so the crop's edges change nothing)
+    x0 = int(max(np.floor(min(patch[..., 0].min(), moved[..., 0].min())) - 3, 0))
+    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
+    x1 = int(np.ceil(max(patch[..., 0].max(), moved[..., 0].max())) + 4)
+    y1 = int(np.ceil(patch[..., 1].max()) + 4)
+    origin = np.array([x0, y0], np.float32)
+    cost = np.zeros((len(points), len(shifts)), np.float32)
+    for left_channel, right_channel in zip(_channels(left_image[y0:y1, x0:x1]), _channels(right_image[y0:y1, x0:x1])):
+        reference = sample_cubic(left_channel, patch - origin)
+        reference -= reference.mean(axis=1, keepdims=True)
+        candidate = sample_cubic(right_channel, moved - origin)
+        candidate -= candidate.mean(axis=2, keepdims=True)
+        candidate -= reference[:, None, :]
+        cost += np.einsum("nkp,nkp->nk", candidate, candidate)
+    rows = np.arange(len(points))
+    best = np.argmin(cost, axis=1)
+    i = np.clip(best, 1, len(shifts) - 2)
+    c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
+    curvature = c0 - 2 * c1 + c2
+    offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+    measured_disparity = given + shifts[i] + offset * step_px
+    measured = (best > 0) & (best < len(shifts) - 1) & (curvature > 0) & (np.abs(tangent[:, 1]) >= min_slope)
+    if measured.sum() < 2:
+        return given.copy(), measured
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    correction = np.interp(arc, arc[measured], (measured_disparity - given)[measured])
+    return given + correction, measured

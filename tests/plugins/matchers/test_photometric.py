@@ -1,0 +1,112 @@
+"""Photometric disparity refinement: the disparity measured from the images along the thread."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from suturekit.framework.plugin import StageContext
+from suturekit.plugins.matchers.interpolated import Interpolated
+from suturekit.plugins.matchers.photometric import refine_disparity
+
+HEIGHT, WIDTH = 240, 320
+
+
+def thread_x(y: np.ndarray) -> np.ndarray:
+    """The left view's thread: a gentle S from row 30 to row 210."""
+    return 150.0 + 0.25 * (y - 120) + 8.0 * np.sin(y / 30.0)
+
+
+def true_disparity(y: np.ndarray) -> np.ndarray:
+    """The thread's disparity changes along it (it leans out of the image plane)."""
+    return 40.0 + 0.02 * (y - 120)
+
+
+def background(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return 0.6 + 0.08 * np.sin(x / 7.0) * np.cos(y / 11.0) + 0.05 * np.sin((x + 2 * y) / 5.0)
+
+
+def render(view: str) -> np.ndarray:
+    """A dark thread (Gaussian profile, σ 1.3 px) over a textured surface; in the right view the
+    thread moves by its disparity and the surface, farther away, by 30 px."""
+    y, x = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
+    centre = thread_x(y) - (true_disparity(y) if view == "right" else 0.0)
+    slope = np.gradient(thread_x(np.arange(HEIGHT, dtype=np.float64)))[:, None]
+    distance = (x - centre) / np.sqrt(1 + slope**2)
+    inside = (y >= 30) & (y <= 210)
+    image = background(x + (30.0 if view == "right" else 0.0), y)
+    image -= 0.35 * np.exp(-0.5 * (distance / 1.3) ** 2) * inside
+    return (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def pair() -> tuple[np.ndarray, np.ndarray]:
+    return render("left"), render("right")
+
+
+def left_points() -> np.ndarray:
+    y = np.arange(40.0, 200.0, 1.0)
+    return np.column_stack([thread_x(y), y])
+
+
+def test_a_wandering_disparity_is_brought_back_to_the_images(pair):
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    wandering = truth + 0.6 * np.sin(points[:, 1] / 15.0)  # the traced centrelines' error
+    refined, measured = refine_disparity(*pair, points, wandering)
+    assert measured.mean() > 0.9
+    assert np.abs(wandering - truth).mean() > 0.35
+    # what is left is the bias of the surface behind the thread, which lies 10 px deeper
+    assert np.abs(refined - truth).mean() < 0.1
+    assert np.abs(refined - truth).max() < 0.3
+
+
+def test_a_right_disparity_stays(pair):
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    refined, _ = refine_disparity(*pair, points, truth)
+    assert np.abs(refined - truth).mean() < 0.1
+    assert np.abs(refined - truth).max() < 0.3
+
+
+def test_a_stretch_along_the_rows_is_not_measured_but_interpolated():
+    # a thread that runs down, then along a row, then down again
+    image = np.full((120, 200), 0.7, np.float32)
+    points = np.vstack([
+        np.column_stack([np.full(30, 50.0), np.arange(20.0, 50.0)]),
+        np.column_stack([np.arange(50.0, 110.0), np.full(60, 50.0)]),
+        np.column_stack([np.full(30, 110.0), np.arange(50.0, 80.0)]),
+    ])
+    disparity = np.full(len(points), 20.0)
+    _, measured = refine_disparity(image, image, points, disparity)
+    flat = (points[:, 1] == 50.0) & (points[:, 0] > 60) & (points[:, 0] < 100)
+    assert not measured[flat].any()
+
+
+def test_fewer_than_two_measurements_leave_the_disparity_as_given():
+    image = np.zeros((50, 50), np.uint8)  # nothing to compare: no strict minimum anywhere
+    points = np.column_stack([np.full(10, 25.0), np.arange(20.0, 30.0)])
+    disparity = np.linspace(5, 6, 10)
+    refined, measured = refine_disparity(image, image, points, disparity)
+    assert not measured.any()
+    np.testing.assert_array_equal(refined, disparity)
+
+
+def test_mismatched_lengths_are_rejected():
+    with pytest.raises(ValueError, match="disparities"):
+        refine_disparity(np.zeros((9, 9)), np.zeros((9, 9)), np.zeros((4, 2)), np.zeros(3))
+
+
+def test_the_interpolated_matcher_uses_the_images_with_photometric(pair):
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    wobble = 0.6 * np.sin(points[:, 1] / 15.0)
+    right_trace = np.column_stack([points[:, 0] - truth - wobble, points[:, 1]])
+    inputs = {"centerline": {"left": points, "right": right_trace},
+              "image": {"left": pair[0], "right": pair[1]}}
+    ctx = StageContext(stage="match", view=None, rng=np.random.default_rng(0))
+    errors = {}
+    for photometric in (False, True):
+        out = Interpolated(Interpolated.Params(photometric=photometric)).run(inputs, ctx)
+        disparity = out["left"][:, 0] - out["right"][:, 0]
+        errors[photometric] = np.abs(disparity - true_disparity(out["left"][:, 1])).mean()
+    assert errors[False] > 0.3
+    assert errors[True] < 0.1
