@@ -232,8 +232,8 @@ def _ring(gray: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
 
 
 def sample_cubic(field: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``field`` (HxW) at sub-pixel (x, y) ``points`` (..., 2) by cubic convolution (OpenCV's 4x4
-    kernel), edges replicated; float32 of the points' leading shape. Smoother than bilinear,
+    """``field`` (HxW, or HxWxC) at sub-pixel (x, y) ``points`` (..., 2) by cubic convolution
+    (OpenCV's 4x4 kernel), edges replicated; float32 of the points' leading shape (and C). Smoother than bilinear,
     whose kinks at pixel centres pull a fitted peak or minimum towards the nearest pixel. The
     kernel (a = -0.75) is exact on pixels and halfway between them; elsewhere it leans a linear
     ramp's value by up to 0.05 px."""
@@ -245,8 +245,7 @@ def sample_cubic(field: np.ndarray, points: np.ndarray) -> np.ndarray:
     grid = np.zeros((rows * width, 2), np.float32)
     grid[: len(flat)] = flat
     grid = grid.reshape(rows, width, 2)
-    values = cv2.remap(
-        np.asarray(field, dtype=np.float32), grid[..., 0], grid[..., 1], cv2.INTER_CUBIC,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return values.reshape(-1)[: len(flat)].reshape(shape)
+    field = np.asarray(field, dtype=np.float32)
+    values = cv2.remap(field, grid[..., 0], grid[..., 1], cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    channels = field.shape[2:]
+    return values.reshape(-1, *channels)[: len(flat)].reshape(shape + channels)

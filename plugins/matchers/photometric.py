@@ -26,11 +26,11 @@ import numpy as np
 from suturekit.framework.imageops import sample_cubic
 
 
-def _channels(image: np.ndarray) -> list[np.ndarray]:
+def _as_float(image: np.ndarray) -> np.ndarray:
+    """HxW or HxWxC as float32 in [0, 1] for uint8 and uint16, as is otherwise."""
     image = np.asarray(image)
     scale = 1.0 / 255 if image.dtype == np.uint8 else (1.0 / 65535 if image.dtype == np.uint16 else 1.0)
-    image = image.astype(np.float32) * np.float32(scale)
-    return [image] if image.ndim == 2 else [np.ascontiguousarray(image[..., c]) for c in range(image.shape[2])]
+    return image.astype(np.float32) * np.float32(scale)
 
 
 def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
@@ -55,22 +55,29 @@ def refine_disparity(
     search_px: float = 3.0,
     step_px: float = 0.5,
     across_step_px: float = 1.0,
+    spacing_px: float = 2.0,
     min_slope: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity at each left point (rectified (x, y), ordered along the thread) measured by
     comparing the two rectified images, starting from ``disparity`` (the row matches').
 
-    Returns (disparity, measured): ``measured`` is True where the images gave the disparity;
-    elsewhere the correction (new minus given) is interpolated along the thread from the
+    The images are compared at points ``spacing_px`` apart along the thread. Returns
+    (disparity, measured): ``measured`` is True where the images gave the disparity; elsewhere
+    the correction (new minus given) is interpolated along the thread from the
     measured points (the given disparity is returned unchanged when fewer than two are).
     """
-    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
-    given = np.asarray(disparity, dtype=np.float64).reshape(-1)
-    if len(points) != len(given):
-        raise ValueError(f"{len(points)} points but {len(given)} disparities")
-    if len(points) < 2:
-        return given.copy(), np.zeros(len(points), dtype=bool)
-    tangent = _tangents(points)
+    all_points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    all_given = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    if len(all_points) != len(all_given):
+        raise ValueError(f"{len(all_points)} points but {len(all_given)} disparities")
+    measured_all = np.zeros(len(all_points), dtype=bool)
+    if len(all_points) < 2:
+        return all_given.copy(), measured_all
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(all_points, axis=0).T))])
+    # measured every ``spacing_px`` along the arc (the patches overlap; the correction between
+    # them is interpolated)
+    at = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    points, given, tangent = all_points[at], all_given[at], _tangents(all_points)[at]
     normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
     along = np.arange(-along_px, along_px + 1e-9, 1.0)
     across = np.arange(-across_px, across_px + 1e-9, across_step_px)
@@ -87,14 +94,14 @@ def refine_disparity(
     x1 = int(np.ceil(max(patch[..., 0].max(), moved[..., 0].max())) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
     origin = np.array([x0, y0], np.float32)
-    cost = np.zeros((len(points), len(shifts)), np.float32)
-    for left_channel, right_channel in zip(_channels(left_image[y0:y1, x0:x1]), _channels(right_image[y0:y1, x0:x1])):
-        reference = sample_cubic(left_channel, patch - origin)
-        reference -= reference.mean(axis=1, keepdims=True)
-        candidate = sample_cubic(right_channel, moved - origin)
-        candidate -= candidate.mean(axis=2, keepdims=True)
-        candidate -= reference[:, None, :]
-        cost += np.einsum("nkp,nkp->nk", candidate, candidate)
+    left_crop, right_crop = _as_float(left_image[y0:y1, x0:x1]), _as_float(right_image[y0:y1, x0:x1])
+    reference = sample_cubic(left_crop, patch - origin)  # (N, P[, C])
+    reference -= reference.mean(axis=1, keepdims=True)
+    candidate = sample_cubic(right_crop, moved - origin)  # (N, K, P[, C])
+    candidate -= candidate.mean(axis=2, keepdims=True)
+    candidate -= reference[:, None]
+    candidate *= candidate
+    cost = candidate.reshape(len(points), len(shifts), -1).sum(axis=2)
     rows = np.arange(len(points))
     best = np.argmin(cost, axis=1)
     i = np.clip(best, 1, len(shifts) - 2)
@@ -103,8 +110,8 @@ def refine_disparity(
     offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
     measured_disparity = given + shifts[i] + offset * step_px
     measured = (best > 0) & (best < len(shifts) - 1) & (curvature > 0) & (np.abs(tangent[:, 1]) >= min_slope)
+    measured_all[at[measured]] = True
     if measured.sum() < 2:
-        return given.copy(), measured
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
-    correction = np.interp(arc, arc[measured], (measured_disparity - given)[measured])
-    return given + correction, measured
+        return all_given.copy(), measured_all
+    correction = np.interp(arc, arc[at][measured], (measured_disparity - given)[measured])
+    return all_given + correction, measured_all

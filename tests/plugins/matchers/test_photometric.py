@@ -52,7 +52,7 @@ def test_a_wandering_disparity_is_brought_back_to_the_images(pair):
     truth = true_disparity(points[:, 1])
     wandering = truth + 0.6 * np.sin(points[:, 1] / 15.0)  # the traced centrelines' error
     refined, measured = refine_disparity(*pair, points, wandering)
-    assert measured.mean() > 0.9
+    assert measured.sum() > 0.9 * len(points) / 2  # one in two (spacing_px 2), nearly all where measured
     assert np.abs(wandering - truth).mean() > 0.35
     # what is left is the bias of the surface behind the thread, which lies 10 px deeper
     assert np.abs(refined - truth).mean() < 0.1
