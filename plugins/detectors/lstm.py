@@ -185,6 +185,28 @@ def one_tip_posterior(probability: np.ndarray) -> np.ndarray:
     return odds / (1.0 + odds.sum())
 
 
+def stereo_support(left: np.ndarray, right: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each candidate (x, y, p) of the left and of the right rectified view, the highest ``p``
+    among the other view's candidates that could be the same point: on its rectified row (rows
+    within ``tolerance``) and at a positive disparity (x_left - x_right > 0); 0 where none is.
+    The epipolar constraint of the rectified pair (Section III's matching along rows)."""
+    left = np.asarray(left, np.float64).reshape(-1, 3)
+    right = np.asarray(right, np.float64).reshape(-1, 3)
+    if len(left) == 0 or len(right) == 0:
+        return np.zeros(len(left)), np.zeros(len(right))
+    same = (np.abs(left[:, None, 1] - right[None, :, 1]) <= tolerance) & (left[:, None, 0] - right[None, :, 0] > 0)
+    return np.where(same, right[None, :, 2], 0.0).max(axis=1), np.where(same, left[:, None, 2], 0.0).max(axis=0)
+
+
+def weigh_by_support(probability: np.ndarray, support: np.ndarray, weight: float) -> np.ndarray:
+    """A candidate's probability with its odds multiplied by 1 + ``weight`` · ``support`` (the
+    other view's best probability for the same point, `stereo_support`): a tip the refiner saw in
+    both views counts more than one it saw in one view only. ``weight`` = 0 changes nothing."""
+    p = np.clip(np.asarray(probability, np.float64), 0.0, 1.0 - 1e-9)
+    odds = p / (1.0 - p) * (1.0 + float(weight) * np.asarray(support, np.float64))
+    return odds / (1.0 + odds)
+
+
 # --------------------------------------------------------------------------------------- plugin
 def average_with_mirror(confidence: np.ndarray, position: np.ndarray, mirrored_confidence: np.ndarray,
                         mirrored_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -228,6 +250,10 @@ class LSTMParams(DetectorParams):
         True, description="with refine: when one view's tip has no confident candidate on its rectified row in the other view, look along that row there with the refiner",
     )
     search_step_px: float = Field(12.0, gt=0, description="with stereo_search: the spacing of the looks along the row")
+    stereo_weight: float = Field(
+        8.0, ge=0, le=100,
+        description="with refine: a candidate's odds of being the tip are multiplied by 1 + this times the best refiner probability among the other view's candidates on its rectified row (0: each view alone)",
+    )
     one_tip: bool = Field(
         True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
     )
@@ -253,7 +279,7 @@ class LSTMDetector(Detector):
             from .refiner import TipRefiner
 
             self.refiner = TipRefiner(self.params.refiner_model, self.params.threads)
-        self._seen: dict[str, tuple[np.ndarray, tuple[int, int]]] = {}
+        self._seen: dict[str, tuple[np.ndarray, tuple[int, int], np.ndarray]] = {}
         own = self.refiner.metadata if self.refiner is not None else self.metadata
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
@@ -283,7 +309,7 @@ class LSTMDetector(Detector):
             if len(cand) == 0 and p.fallback:
                 cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
             cand = suppress_nearby(cand, p.nms_radius_px, p.max_candidates)
-            cand[:, :2] = from_input_pixels(cand[:, :2], size)
+            cand[:, :2] = from_input_pixels(cand[:, :2], size) + (x0, y0)
         else:
             cand = decode_cells(confidence, position, p.proposal_threshold)
             if len(cand) == 0:
@@ -291,34 +317,66 @@ class LSTMDetector(Detector):
             cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
             cand[:, :2] = from_input_pixels(cand[:, :2], size)
             picture = image_to_float(image, self.refiner.channels)
-            if ctx is not None and ctx.view in ("left", "right"):
-                self._seen[ctx.view] = (picture, (x0, y0))  # for the stereo search (`reconcile`)
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate
             cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])
-            if p.one_tip:
-                cand[:, 2] = one_tip_posterior(cand[:, 2])
-            kept = cand[cand[:, 2] >= self.threshold]
-            cand = (kept if len(kept) or not p.fallback else cand[:1])[: p.max_candidates]
-        cand[:, :2] += (x0, y0)
+            cand[:, :2] += (x0, y0)
+            if ctx is not None and ctx.view in ("left", "right"):
+                # for `reconcile`: the picture (the stereo search) and every refined candidate
+                self._seen[ctx.view] = (picture, (x0, y0), cand.copy())
+            cand = self.choose(cand)
         if ctx is not None:
             ctx.log("cells_confidence", confidence.max(axis=0).astype(np.float32))
         return cand
 
+    def choose(self, refined: np.ndarray) -> np.ndarray:
+        """The candidates a view reports from its refined ones (N, 3) (x, y, the refiner's
+        probability), best first: with ``one_tip`` each one's probability of being the view's one
+        tip (`one_tip_posterior`), those below the threshold dropped (the best kept with
+        ``fallback``), at most ``max_candidates``."""
+        p = self.params
+        cand = np.asarray(refined, np.float64).reshape(-1, 3).copy()
+        cand = cand[np.argsort(-cand[:, 2], kind="stable")]
+        if p.one_tip:
+            cand[:, 2] = one_tip_posterior(cand[:, 2])
+        kept = cand[cand[:, 2] >= self.threshold]
+        return (kept if len(kept) or not p.fallback else cand[:1])[: p.max_candidates]
+
     def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
-        """The stereo reconciliation (`Detector.reconcile`), after a search along the epipolar
-        line: when one view's best candidate is confident and the other view has no confident
-        candidate on its rectified row, the refiner looks along that row in the other view (on
-        the side of positive disparity) and its best confident find joins the candidates there."""
-        if self.refiner is not None and self.params.stereo_search:
-            for view, other in (("left", "right"), ("right", "left")):
-                found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
-                if found is not None:
-                    cand = np.vstack([outputs[other]["candidates"], found[None]])
-                    cand = cand[np.argsort(-cand[:, 2], kind="stable")]
-                    outputs[other] = {**outputs[other], "candidates": cand, "tip": cand[0, :2].copy()}
-        self._seen = {}
+        """The stereo reconciliation (`Detector.reconcile`), after two steps that use both views
+        (with ``refine``): every refined candidate is weighed by the other view's support for it
+        (``stereo_weight``, `stereo_support`) and each view's candidates chosen again; then, when
+        one view's best candidate is confident and the other view has no confident candidate on
+        its rectified row, the refiner looks along that row in the other view (on the side of
+        positive disparity) and its best confident find joins the refined candidates there
+        (``stereo_search``), which are weighed and chosen once more."""
+        try:
+            if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
+                refined = {v: self._seen[v][2] for v in ("left", "right")}
+                outputs = self._choose_both(outputs, refined)
+                if self.params.stereo_search:
+                    for view, other in (("left", "right"), ("right", "left")):
+                        found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
+                        if found is not None:
+                            # the find competes with all of that view's refined candidates
+                            both = np.vstack([refined[other], found[None]])
+                            refined[other] = suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], self.params.nms_radius_px)
+                            outputs = self._choose_both(outputs, refined)
+        finally:
+            self._seen = {}
         return super().reconcile(outputs, ctx)
+
+    def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+        """Each view's candidates chosen (`choose`) from its refined ones weighed by the other
+        view's support (``stereo_weight``); the tips are each view's best."""
+        support = stereo_support(refined["left"], refined["right"], self.params.stereo_row_tolerance_px)
+        out = dict(outputs)
+        for view, backing in zip(("left", "right"), support):
+            weighed = refined[view].copy()
+            weighed[:, 2] = weigh_by_support(weighed[:, 2], backing, self.params.stereo_weight)
+            cand = self.choose(weighed)
+            out[view] = {**outputs[view], "candidates": cand, "tip": cand[0, :2].copy()}
+        return out
 
     def search_row(self, given: np.ndarray, others: np.ndarray, other: str) -> np.ndarray | None:
         """The other view's tip (x, y, confidence) on the row of ``given``'s best, or None."""
@@ -331,7 +389,7 @@ class LSTMDetector(Detector):
         x, y = given[0, :2]
         if np.any((others[:, 2] >= self.threshold) & (np.abs(others[:, 1] - y) <= tol)):
             return None
-        picture, (x0, y0) = seen
+        picture, (x0, y0) = seen[:2]
         width = picture.shape[1]
         # disparity x_left - x_right > 0: the right view's tip lies left of the left view's
         lo, hi = (x0, x) if other == "right" else (x, x0 + width - 1)

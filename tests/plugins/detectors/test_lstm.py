@@ -309,7 +309,7 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
     picture = np.zeros((100, 600), np.float32)
     left = np.array([[500.0, 60.0, 0.9]])
     nothing = np.array([[100.0, 300.0, 0.8]])  # confident, but on another row
-    detector._seen = {"right": (picture, (10, 20))}
+    detector._seen = {"right": (picture, (10, 20), nothing)}
     found = detector.search_row(left, nothing, "right")
     assert found.tolist() == [300.0, 61.0, 0.9]  # the picture's (290, 41) in the view's pixels
     # nothing to search: a confident candidate on the row already, a weak tip, or the tip on
@@ -321,10 +321,63 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
         "left": {"tip": left[0, :2].copy(), "candidates": left},
         "right": {"tip": nothing[0, :2].copy(), "candidates": nothing},
     }
+    detector._seen = {"left": (picture, (0, 0), left), "right": (picture, (10, 20), nothing)}
     reconciled = detector.reconcile(outputs, _ctx(None))
     assert reconciled["right"]["tip"].tolist() == [300.0, 61.0]
-    assert len(reconciled["right"]["candidates"]) == 2 and detector._seen == {}
+    assert detector._seen == {}
+    # the find competes with the view's other refined candidate (one tip per view), which falls
+    # below the threshold (before, both stayed candidates: a false positive beside the tip)
+    right = reconciled["right"]["candidates"]
+    assert right[:, :2].tolist() == [[300.0, 61.0]] and right[0, 2] >= 0.5
     off = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False))
-    off.refiner, off._seen = _RowRefiner(), {"right": (picture, (10, 20))}
+    off.refiner, off._seen = _RowRefiner(), {"left": (picture, (0, 0), left), "right": (picture, (10, 20), nothing)}
     plain = off.reconcile({k: dict(v, candidates=v["candidates"][:1]) for k, v in outputs.items()}, _ctx(None))
-    assert len(plain["right"]["candidates"]) == 1
+    assert len(plain["right"]["candidates"]) == 1 and plain["right"]["tip"].tolist() == [100.0, 300.0]
+
+
+def test_stereo_support_is_the_best_candidate_on_the_row_at_positive_disparity():
+    left = np.array([[500.0, 60.0, 0.7], [200.0, 300.0, 0.6], [90.0, 400.0, 0.5]])
+    # right: one on the first left candidate's row (disparity 100), a better one on the same row
+    # but at negative disparity, one 5 px off the second candidate's row, one right of the third
+    right = np.array([[400.0, 62.0, 0.4], [520.0, 61.0, 0.9], [150.0, 305.0, 0.8], [95.0, 400.0, 0.9]])
+    support_left, support_right = lstm.stereo_support(left, right, tolerance=4.0)
+    assert support_left.tolist() == [0.4, 0.0, 0.0]
+    assert support_right.tolist() == [0.7, 0.0, 0.0, 0.0]
+    assert lstm.stereo_support(left, np.zeros((0, 3)), 4.0)[0].tolist() == [0.0, 0.0, 0.0]
+    assert lstm.stereo_support(np.zeros((0, 3)), right, 4.0)[1].tolist() == [0.0] * 4
+
+
+def test_weigh_by_support_raises_the_odds_of_candidates_seen_in_both_views():
+    p = np.array([0.2, 0.5, 0.5])
+    weighed = lstm.weigh_by_support(p, np.array([0.0, 0.5, 1.0]), weight=8.0)
+    assert weighed[0] == pytest.approx(0.2)  # no support: unchanged
+    odds = weighed / (1 - weighed)
+    assert odds[1] == pytest.approx(5.0) and odds[2] == pytest.approx(9.0)
+    assert np.allclose(lstm.weigh_by_support(p, np.ones(3), weight=0.0), p)
+
+
+def test_reconcile_prefers_the_tip_both_views_see():
+    """Each view alone prefers a point the other view does not show (a clutter end); weighed by
+    the other view's support, the tip both views show on one row wins in both."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False))
+    picture = np.zeros((100, 600), np.float32)
+    refined = {
+        "left": np.array([[120.0, 80.0, 0.75], [500.0, 60.0, 0.70]]),
+        "right": np.array([[330.0, 200.0, 0.75], [400.0, 61.0, 0.70]]),
+    }
+    outputs = {v: {"tip": detector.choose(r)[0, :2].copy(), "candidates": detector.choose(r)} for v, r in refined.items()}
+    assert outputs["left"]["tip"].tolist() == [120.0, 80.0]  # alone, each view takes its best
+    detector._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    reconciled = detector.reconcile(outputs, _ctx(None))
+    assert reconciled["left"]["tip"].tolist() == [500.0, 60.0]
+    assert reconciled["right"]["tip"].tolist() == [400.0, 61.0]
+    for view in ("left", "right"):  # the unsupported point falls below the threshold
+        assert reconciled[view]["candidates"][:, 2].tolist() == sorted(reconciled[view]["candidates"][:, 2], reverse=True)
+        assert len(reconciled[view]["candidates"]) == 1 and reconciled[view]["candidates"][0, 2] >= 0.45
+    alone = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False, stereo_weight=0.0))
+    alone._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    # without the weighing both views keep their own best, on different rows: the pair on one
+    # row is still chosen (`Detector.reconcile`), but from candidates that each view kept alone
+    kept = alone.reconcile({v: dict(o) for v, o in outputs.items()}, _ctx(None))
+    assert all(len(kept[v]["candidates"]) == 1 for v in ("left", "right"))
+    assert kept["left"]["tip"].tolist() == [120.0, 80.0]
