@@ -2,16 +2,21 @@
 error, success rate and time per trace, for front-back and geodesic.
 
     .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
+        [--cache DIR] [--timing-runs 3]
 
 Each scene is rendered, rectified, filtered (the Frangi plugin, polarity from the tip; its other
 parameters the defaults unless given) and marched (MFMM, early stop on the tip's mask component as the solver plugins do, or with --stop mask
 on the whole mask) once per view; both tracers then run on the same arrival map from the truth
-tip. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
+tip. With --cache DIR the prepared views (filter response, mask, arrival map) are stored there
+and read back on the next run with the same size, filter parameters and stop, so a tracer change
+is measured in seconds. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
 means are over the successful traces; time is the tracer alone, best of 3.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 import time
 from pathlib import Path
@@ -20,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from helpers.tracer_scenes import STOPS, OutOfFrame, prepare_view, scores
+from helpers.tracer_scenes import STOPS, OutOfFrame, View, prepare_view, scores
 from suturekit.framework.errors import ReconstructionError, UsageError
 from suturekit.framework.pipeline import parse_assignments
 from suturekit.framework.synth import SCENARIOS, generate_scene
@@ -46,6 +51,8 @@ def main() -> None:
                         help="any other Frangi parameter, e.g. --filter c=10 (a TOML value, as --set reads it; repeatable)")
     parser.add_argument("--stop", choices=STOPS, default="component", help="solver early stop: the mask component holding the tip, as the solver plugins do (default), or the whole mask")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
+    parser.add_argument("--cache", type=Path, help="store the prepared views in this folder and read them back on later runs")
+    parser.add_argument("--timing-runs", type=int, default=3, help="time each tracer as the best of this many runs (0: no timing)")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     results: dict[str, list[dict]] = {name: [] for name in TRACERS}
@@ -63,10 +70,14 @@ def main() -> None:
     for scenario in args.scenario or SCENARIOS:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
-            scene = generate_scene(seed, scenario, size=size)
+            scene = None
             for view_name in ("left", "right"):
                 try:
-                    view = prepare_view(scene, view_name, filter_params=filter_params, stop=args.stop)
+                    cached = _cache_path(args.cache, size, filter_params, args.stop, seed, scenario, view_name)
+                    view = _load_view(cached) if cached is not None and cached.exists() else None
+                    if view is None:
+                        scene = scene or generate_scene(seed, scenario, size=size)
+                        view = _prepare_cached(scene, view_name, filter_params, args.stop, cached)
                 except OutOfFrame as exc:
                     skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
                     continue
@@ -75,11 +86,11 @@ def main() -> None:
                     try:
                         trace = fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
                         row.update(scores(trace, view))
-                        best = np.inf
-                        for _ in range(3):
+                        best = np.nan
+                        for _ in range(args.timing_runs):
                             t0 = time.perf_counter()
                             fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
-                            best = min(best, time.perf_counter() - t0)
+                            best = np.fmin(best, time.perf_counter() - t0)
                         row["time_ms"] = 1e3 * best
                         row["ok"] = row["end_px"] <= SUCCESS_END_PX
                     except ReconstructionError as exc:
@@ -104,6 +115,39 @@ def main() -> None:
                 print("   failed:", _line(r))
     for line in skipped:
         print("skipped (not a tracer failure):", line)
+
+
+def _cache_path(folder: Path | None, size, filter_params: dict, stop: str, seed: int, scenario: str, view: str) -> Path | None:
+    """Where one prepared view is cached: a folder per (size, filter parameters, stop)."""
+    if folder is None:
+        return None
+    key = json.dumps({"size": list(size), "filter": filter_params, "stop": stop}, sort_keys=True, default=str)
+    return folder / hashlib.sha1(key.encode()).hexdigest()[:12] / f"{seed}_{scenario}_{view}.npz"
+
+
+def _prepare_cached(scene, view_name: str, filter_params: dict, stop: str, path: Path | None) -> View:
+    try:
+        view = prepare_view(scene, view_name, filter_params=filter_params, stop=stop)
+    except OutOfFrame as exc:
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(path, out_of_frame=str(exc))
+        raise
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        valid = view.valid if view.valid is not None else np.zeros(0, bool)
+        np.savez_compressed(path, name=view.name, time=view.time, response=view.response, mask=view.mask, tip=view.tip,
+                            end=view.end, centerline=view.centerline, shape=np.array(view.shape), valid=valid)
+    return view
+
+
+def _load_view(path: Path) -> View:
+    with np.load(path) as data:
+        if "out_of_frame" in data:
+            raise OutOfFrame(str(data["out_of_frame"]))
+        valid = data["valid"]
+        return View(str(data["name"]), data["time"], data["response"], data["mask"], data["tip"], data["end"],
+                    data["centerline"], tuple(int(v) for v in data["shape"]), valid if valid.size else None)
 
 
 def _line(row: dict) -> str:

@@ -12,6 +12,7 @@ from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
 from ._corner import first_corner
+from ._detour import cut_detours
 from ._extent import thread_extent
 from ._thread import ThreadComponent, local_halfwidth, off_thread_fraction, thread_component
 from ._walk import arrival_slope, pixel_of
@@ -57,6 +58,8 @@ class TracerParams(Params):
     hook_turn_deg: float = Field(25.0, gt=0, le=180, description="a hook turns by more than this between 8 px chords (the synthetic threads turn by at most 15° in their last 25 px)")
     end_last_fall: bool = Field(True, description="the end is at the last fall of the response below end_level near the traced end, not the first (a faint stretch just before a brighter end)")
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
+    detour_px: float = Field(45.0, ge=0, le=200, description="a stretch of a way down to the tip (the traced path, and each candidate end's) that swings off the thread's line and rejoins it, the chord between them at most this long (px), on the thread's mask and along the path's heading before and after, and the stretch at least detour_ratio times the chord (+4 px), is replaced by the chord (a swing into a blob or patch beside the thread; `cut_detours`; 0: off)")
+    detour_ratio: float = Field(1.1, gt=1, le=10, description="with detour_px: a detour is at least this many times as long as its chord (1.1, measured on the tuning seeds: no truth centreline has such a stretch)")
     anchor_tip: bool = Field(False, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points); off: the paper's back propagation down to the tip's pixel")
 
 
@@ -89,6 +92,14 @@ def check_inputs(
 
 def find_thread(mask: np.ndarray, tip_px: tuple[int, int], p: TracerParams) -> ThreadComponent:
     return thread_component(mask, tip_px, snap_px=p.snap_px, bridge_px=p.bridge_px)
+
+
+def straighten(path: np.ndarray, thread: ThreadComponent, p: TracerParams) -> np.ndarray:
+    """The pixel path with its detours off the thread's line cut (`cut_detours`, on the
+    thread's gap-bridged region), unless ``detour_px`` is 0."""
+    if p.detour_px <= 0:
+        return path
+    return cut_detours(path, thread.region, max_chord_px=p.detour_px, min_ratio=p.detour_ratio)
 
 
 def walk_step(thread: ThreadComponent) -> int:

@@ -19,6 +19,7 @@ from ._common import (
     finish,
     quick_pixels,
     run_plugin,
+    straighten,
     walk_step,
 )
 from ._ends import arrival_peaks, longest_thread
@@ -64,7 +65,9 @@ def trace_front_back(
        rim, a fainter line carrying on from the end, nor clutter behind a slow gap;
     4. with ``extend``: if the thread's farthest pixel in arrival time (`thread_end`) lies beyond
        p_e on the same way down to the tip, the walk stopped short and that pixel is p_e;
-    5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule;
+    5. back propagation from p_e down to the tip (M = 0) with the same minimal-step rule; a
+       stretch of it that swings off the thread's line into a blob beside it and back is cut
+       to its chord (``detour_px``, `cut_detours`; each candidate end's way down as well);
     6. with ``candidates``: other ends are weighed against p_e (`longest_thread`) — p_turn, the
        geodesic end and the latest thread pixels of the front's branches (`arrival_peaks`) —
        by how far their way down (back propagation) carries the thread: along the refined
@@ -129,7 +132,10 @@ def trace_front_back(
     far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level)) if p.extend or p.candidates else None
     if p.extend:
         end = _extend_along_thread(time, far, end, step)
-    contour = back_propagation(time, end, step=step)
+    def way_down(e: tuple[int, int]) -> np.ndarray:
+        return straighten(back_propagation(time, e, step=step), thread, p)
+
+    contour = way_down(end)
     if p.candidates > 0:
         # p_turn, the paper's own end estimate, needs a small lead; the others, anywhere on the
         # thread's component, a large one (a long clutter branch can pass for thread)
@@ -139,7 +145,7 @@ def trace_front_back(
         threadlike = quick_pixels(time, thread.pixels, pace * p.max_slowdown, response=response, min_response=level)
         others += [(e, 2.0 * p.roi_size_px) for e in arrival_peaks(time, threadlike, p.roi_size_px // 2, p.candidates)]
         chosen = longest_thread(
-            [(end, 0.0), *others], lambda e: back_propagation(time, e, step=step), response, mask,
+            [(end, 0.0), *others], way_down, response, mask,
             reference=contour, level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px,
             max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
         )

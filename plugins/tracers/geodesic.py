@@ -10,7 +10,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import StageContext, Tracer
 
-from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin
+from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin, straighten
 from ._ends import arrival_peaks, longest_thread
 from ._walk import arrival_slope, descent_path
 
@@ -19,6 +19,7 @@ class GeodesicParams(TracerParams):
     max_slowdown: float = Field(3.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread near the tip (arrival-map slope, eq. 12); tight, since the largest arrival time favours slow pixels")
     candidates: int = Field(32, ge=0, le=64, description="also weigh the latest thread pixels of this many of the front's branches as ends and keep the one whose way down carries the thread farthest (`longest_thread`; 0: the farthest pixel alone)")
     peak_radius_px: int = Field(20, ge=1, le=200, description="a branch end is the latest thread pixel within this radius (px)")
+    detour_px: float = Field(0.0, ge=0, le=200, description="as for front-back (`cut_detours`), but off by default: on the untouched seed sets 1700/1900/2100 of bench/tracers.py it cost the geodesic tracer one trace of 210 (and won one of 420 on the tuning seeds)")
     near_tip_px: int = Field(20, ge=3, le=200, description="the thread's pace, ridge level and the background's slope are measured within this distance (px) of the tip")
 
 
@@ -104,7 +105,8 @@ def trace_geodesic(
        front reached last along the thread (`thread_end`);
     3. the path: discrete steepest descent of M from the end to the tip (`descent_path`); the
        minimal path of eq. 11 is the gradient descent of M, and an arrival map has no minimum but
-       the source, so the descent cannot get stuck;
+       the source, so the descent cannot get stuck; with ``detour_px`` (off by default) a swing
+       off the thread's line into a blob beside it and back is cut to its chord (`cut_detours`);
     4. with ``candidates``: the latest thread pixels of the front's branches (`arrival_peaks`,
        within ``peak_radius_px``) are weighed against that end by how far their way down
        carries the thread (`longest_thread`: along the refined path, up to its first corner
@@ -125,11 +127,14 @@ def trace_geodesic(
     end = thread_end(time, response, mask, thread, p, threadlike)
     if end is None:
         raise ReconstructionError("the front reached no thread pixel but across background: the path would leave the thread")
-    contour = descent_path(time, end)
+    def way_down(e: tuple[int, int]) -> np.ndarray:
+        return straighten(descent_path(time, e), thread, p)
+
+    contour = way_down(end)
     if p.candidates > 0:
         peaks = arrival_peaks(time, threadlike, p.peak_radius_px, p.candidates)
         chosen = longest_thread(
-            [(end, 0.0), *((e, p.peak_radius_px / 2) for e in peaks)], lambda e: descent_path(time, e), response,
+            [(end, 0.0), *((e, p.peak_radius_px / 2) for e in peaks)], way_down, response,
             mask, reference=contour, level=p.tail_level, max_off_thread=p.max_off_thread, bridge_px=p.bridge_px,
             max_widening=p.tail_widening, max_turn_deg=p.max_turn_deg,
         )
