@@ -19,7 +19,10 @@ full-resolution patch by a small CNN (`suturekit.plugins.detectors.refiner`) tha
 free end from the thread's other end and from clutter and puts the tip to a pixel; its
 probability, its log-odds raised by ``proposal_weight`` times the log of the LSTM's confidence
 (the LSTM saw the whole image), is the candidate's confidence and the threshold applies to it
-(the LSTM's own decoding then stops at ``proposal_threshold``).
+(the LSTM's own decoding then stops at ``proposal_threshold``). Once both views ran, `reconcile`
+weighs each refined candidate by the other view's support for it on its rectified row
+(``stereo_weight``, `stereo_support`) and, where one view is sure and the other is not, searches
+that row in the other view (``stereo_search``).
 The model is trained with the Hungarian loss of eq. 1 (see
 `suturekit.plugins.detectors.training`, which needs the ``[train]`` extra); this module needs only
 numpy, OpenCV and onnxruntime, never torch. The bundled model and how it was made:
