@@ -1,6 +1,6 @@
 """Time per stage and in total for one stereo pair, at 1280x720 and 1920x1080.
 
-    .venv/bin/python bench/pipeline.py [--pipeline paper] [--pairs 5] [--oracle-tip]
+    .venv/bin/python bench/pipeline.py [--pipeline paper] [--pairs 5] [--oracle-tip] [--set STAGE.PARAM=VALUE]
 
 Scenes come from the generator (fixed seeds), so the numbers are reproducible; the first run of
 each size is a warm-up (rectification maps, model load) and is not counted. The scenes are
@@ -43,9 +43,15 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=5)
     ap.add_argument("--oracle-tip", action="store_true", help="truth tips via the manual detector")
     ap.add_argument("--scenario", default="porcine")
+    ap.add_argument("--set", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                    help="override a parameter, as `suturekit run --set` does (repeatable)")
     args = ap.parse_args()
+    try:
+        prepare_pipeline(args.pipeline, overrides=args.set)  # bad input stops here, before rendering
+    except SuturekitError as exc:
+        ap.error(str(exc))
     tmp = Path(tempfile.mkdtemp(prefix="suturekit-bench-"))
-    print(f"pipeline {args.pipeline}, {args.pairs} pairs per size, scenario {args.scenario}")
+    print(f"pipeline {args.pipeline}{''.join(' --set ' + v for v in args.set)}, {args.pairs} pairs per size, scenario {args.scenario}")
     for size in SIZES:
         timings: dict[str, list[float]] = {}
         failures = 0
@@ -57,7 +63,7 @@ def main() -> int:
         for i, folder in enumerate(folders):
             truth = read_json(folder / "truth.json")
             tips = {v: truth[v]["tip_px"] for v in ("left", "right")} if args.oracle_tip else None
-            pipeline = prepare_pipeline(args.pipeline, tips=tips)
+            pipeline = prepare_pipeline(args.pipeline, overrides=args.set, tips=tips)
             left, right, calib = load_stereo(folder / "left.png", folder / "right.png", folder / "stereo.yml")
             try:
                 result = Runner(pipeline).run(left, right, calib).result
