@@ -287,6 +287,7 @@ class Tracer(Plugin):
         "response": Input(FIELD, "filter.response", "the filter response"),
         "mask": Input(MASK, "filter.mask", "the thread mask"),
         "tip": Input(POINT2, "detector.tip", "the tip"),
+        "image": Input(IMAGE, "input.image", "the rectified image (whether the thread is brighter than its background, for end_inset_bright)", optional=True),
     }
     outputs = {
         "centerline": Output(POINTS2, "the sub-pixel centreline, tip to end, rectified pixels"),

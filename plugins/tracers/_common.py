@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.imageops import auto_polarity, to_gray
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
@@ -50,6 +51,7 @@ class TracerParams(Params):
     on_level: float = Field(0.4, ge=0, lt=1, description="a point counts as off the thread where the filter response is below this fraction of the thread's ridge level, and end candidates must reach it (0: the mask alone)")
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
     end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: a clean rounded end; 2.75, measured on the synthetic scenes: the entry hole darkens past the end; 0: where it falls)")
+    end_inset_bright: float | None = Field(None, ge=0, le=10, description="with the rectified image wired (input 'image'): end_inset for a thread brighter than its background in luma at the tip; a puncture is dark, so it prolongs a dark thread's response past the end (what end_inset allows for) but not a bright one's (1: a clean rounded end; None: end_inset always)")
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
     tail_widening: float = Field(2.0, ge=0, le=10, description="with tail_level: points where the response is more than this many times as wide as along the thread do not count as thread either (a blob or puncture past the end; 0: width not checked)")
     max_turn_deg: float = Field(45.0, gt=0, le=180, description="when ends are weighed: a way down is thread only up to its first corner sharper than this between 8 px chords (the synthetic threads turn by at most ~40°)")
@@ -246,13 +248,19 @@ def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any)
     """The plugin adapter: call a pure trace function, turn its failures into stage errors. With
     a rectification in the context, the mask is cut to the valid (non-replicated) pixels. The
     function runs on the window of the images that the front reached (`reached_window`); its
-    points are shifted back to the whole image's pixels."""
+    points are shifted back to the whole image's pixels. With ``end_inset_bright`` and the image
+    wired, a thread brighter than its background at the tip (`auto_polarity` on luma) takes
+    that end inset."""
     time = np.asarray(inputs["time"])
     valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
     tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
     rows, cols = reached_window(time, tip)
     offset = np.array([cols.start, rows.start], dtype=np.float64)
     window = (rows, cols)
+    image = inputs.get("image")
+    if params.end_inset_bright is not None and image is not None:
+        if auto_polarity(to_gray(image), tip) == "bright":
+            params = params.model_copy(update={"end_inset": params.end_inset_bright})
     try:
         trace = trace_fn(
             time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
