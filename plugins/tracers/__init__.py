@@ -8,7 +8,8 @@
 
 Both weigh several candidate ends by how far their way down carries the thread
 (`longest_thread`), and end with the same sub-pixel centreline, cut where the thread stops
-(`refine_centerline`, `thread_extent`, `first_corner`, `locate_end`). The pure functions work on
+(`refine_centerline`, `thread_extent`, `first_corner`, `junction_corner`, `locate_end`); the ways
+down are cleared of detours into blobs beside the thread (`cut_detours`). The pure functions work on
 numpy arrays without the framework; points are (x, y) pixels.
 """
 from ._centerline import (
@@ -21,7 +22,8 @@ from ._centerline import (
     smooth_polyline,
 )
 from ._common import Trace, TracerParams, valid_region
-from ._corner import first_corner, turn_angles
+from ._corner import branches_around, first_corner, junction_corner, turn_angles
+from ._detour import cut_detours, find_detours
 from ._ends import arrival_peaks, longest_thread, thread_length
 from ._extent import response_mass, thread_extent, thread_profile
 from ._thread import ThreadComponent, thread_component
@@ -48,9 +50,13 @@ __all__ = [
     "arrival_peaks",
     "arrival_slope",
     "back_propagation",
+    "branches_around",
+    "cut_detours",
     "descent_path",
+    "find_detours",
     "first_corner",
     "front_propagation",
+    "junction_corner",
     "locate_end",
     "longest_thread",
     "polyline_length",

@@ -12,7 +12,7 @@ from suturekit.framework.imageops import auto_polarity, to_gray
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
-from ._corner import first_corner
+from ._corner import first_corner, junction_corner
 from ._detour import cut_detours
 from ._extent import thread_extent
 from ._thread import ThreadComponent, local_halfwidth, off_thread_fraction, thread_component
@@ -62,6 +62,7 @@ class TracerParams(Params):
     tail_level: float = Field(0.4, ge=0, lt=1, description="the centreline is cut where the response summed across it falls below this fraction of its median along the path and stays below (the path ran on past the end onto clutter; `thread_extent`; 0: no cut)")
     detour_px: float = Field(45.0, ge=0, le=200, description="a stretch of a way down to the tip (the traced path, and each candidate end's) that swings off the thread's line and rejoins it, the chord between them at most this long (px), on the thread's mask and along the path's heading before and after, and the stretch at least detour_ratio times the chord (+4 px), is replaced by the chord (a swing into a blob or patch beside the thread; `cut_detours`; 0: off)")
     detour_ratio: float = Field(1.1, gt=1, le=10, description="with detour_px: a detour is at least this many times as long as its chord (1.1, measured on the tuning seeds: no truth centreline has such a stretch)")
+    junction_turn_deg: float = Field(45.0, gt=0, le=180, description="the centreline is cut at its first turn sharper than this (between 12 px chords) where another line joins the thread's mask (a run of it on a 10 px circle that the path does not pass through): the path turned off the thread's end onto a crease or a line touching it (`junction_corner`; on the six tuning seed sets the truth centrelines turn by at most 43° there; 180: no cut)")
     anchor_tip: bool = Field(False, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points); off: the paper's back propagation down to the tip's pixel")
 
 
@@ -149,10 +150,13 @@ def finish(
     turning_point: np.ndarray | None = None,
     front: np.ndarray | None = None,
     tip: np.ndarray | None = None,
+    region: np.ndarray | None = None,
 ) -> Trace:
     """Check the traced pixel path and turn it into the refined centreline: moved onto the ridge
-    (`refine_centerline`), cut where the thread's response ends for good (`thread_extent`), the
-    end placed where the response falls along the axis (`locate_end`)."""
+    (`refine_centerline`), cut at a hook near its end (`first_corner`) and, given the thread's
+    mask pixels ``region``, at a sharp turn where another line joins it (`junction_corner`), cut
+    where the thread's response ends for good (`thread_extent`), the end placed where the
+    response falls along the axis (`locate_end`)."""
     if len(contour) < 2 or polyline_length(contour.astype(np.float64)) < p.min_length_px:
         raise ReconstructionError(f"the traced path is too short ({len(contour)} px, need {p.min_length_px:g})")
     off = off_thread_fraction(contour, mask, p.bridge_px)
@@ -166,6 +170,10 @@ def finish(
         hook = first_corner(centerline, max_turn_deg=p.hook_turn_deg, after_px=length - p.hook_px)
         if hook is not None:
             centerline = resample_polyline(centerline, p.spacing_px)[: max(int(hook / p.spacing_px), 1) + 1]
+    if region is not None and p.junction_turn_deg < 180 and len(centerline) > 2:
+        junction = junction_corner(centerline, region, max_turn_deg=p.junction_turn_deg)
+        if junction is not None:
+            centerline = resample_polyline(centerline, p.spacing_px)[: max(int(junction / p.spacing_px), 1) + 1]
     if p.tail_level > 0:
         last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening, fade=p.tail_fade)
         centerline = centerline[: last + 1]

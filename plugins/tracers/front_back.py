@@ -78,7 +78,9 @@ def trace_front_back(
        patch of clutter is repaired, a sound one kept;
     7. the path is checked (long enough, on the thread) and finished (`finish`): moved onto the
        centreline with sub-pixel accuracy (`refine_centerline`), cut at a corner in its last
-       ``hook_px`` (a hook onto a blob or crease beside the end) and where the thread's
+       ``hook_px`` (a hook onto a blob or crease beside the end), at its first sharp turn
+       where another line joins the thread (``junction_turn_deg``, `junction_corner`: the path
+       turned off the thread's end onto a crease it ends on) and where the thread's
        response ends for good (`thread_extent`: the mass across it falls below ``tail_level``
        of its median, or it widens ``tail_widening`` times, and does not fade out gradually),
        and its end placed where the response along the axis falls off (`locate_end`).
@@ -151,7 +153,7 @@ def trace_front_back(
         )
         if chosen is not None:
             end, contour = chosen
-    return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1], tip=tip)
+    return finish(contour, response, mask, p, turning_point=front.turning_point, front=front.path[: front.turning_index + 1], tip=tip, region=thread.pixels)
 
 
 def _extend_along_thread(time, far: tuple[int, int] | None, end: tuple[int, int], step: int):

@@ -140,7 +140,7 @@ def trace_geodesic(
         )
         if chosen is not None:
             end, contour = chosen
-    return finish(contour, response, mask, p, tip=tip)
+    return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
 
 
 class Geodesic(Tracer):

@@ -78,8 +78,9 @@ def swing_scene():
 @pytest.mark.parametrize("trace", [trace_front_back, trace_geodesic])
 def test_the_tracers_cut_the_swing(trace):  # on by default in front-back only
     time, response, mask, thread = swing_scene()
-    swung = trace(time, response, mask, thread[0], end_inset=1.0, detour_px=0.0)
+    alone = {"end_inset": 1.0, "junction_turn_deg": 180.0}  # the junction rule would cut at the swing
+    swung = trace(time, response, mask, thread[0], detour_px=0.0, **alone)
     assert np.abs(swung.centerline[:, 1] - 20).max() > 10.0
-    cut = trace(time, response, mask, thread[0], end_inset=1.0, detour_px=45.0)
+    cut = trace(time, response, mask, thread[0], detour_px=45.0, **alone)
     assert np.abs(cut.centerline[:, 1] - 20).max() < 4.0
     assert np.hypot(*(cut.end - thread[-1])) < 2.0

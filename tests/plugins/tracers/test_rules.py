@@ -142,7 +142,9 @@ def test_a_hook_at_the_end_is_cut_off(trace):
 
 def test_without_the_hook_rule_the_geodesic_tracer_runs_onto_the_hook():
     time, response, mask, thread, hook = hook_scene()
-    kept = trace_geodesic(time, response, mask, thread[0], end_inset=1.0, hook_px=0.0, candidates=0)
+    kept = trace_geodesic(
+        time, response, mask, thread[0], end_inset=1.0, hook_px=0.0, candidates=0, junction_turn_deg=180.0
+    )  # the junction rule would cut the hook as well
     assert np.hypot(*(kept.end - hook[-1])) < 4.0, kept.end
 
 
@@ -165,7 +167,7 @@ def test_the_geodesic_tracer_weighs_branch_ends_against_the_farthest_pixel():
     response = np.maximum(ridge_response(shape, thread), ridge_response(shape, branch))
     time = grid_arrival(ridge_cost(response), (10, 30))
     mask = response > 0.2
-    farthest = trace_geodesic(time, response, mask, thread[0], end_inset=1.0, candidates=0)
+    farthest = trace_geodesic(time, response, mask, thread[0], end_inset=1.0, candidates=0, junction_turn_deg=180.0)
     assert np.hypot(*(farthest.end - branch[-1])) < 3.0, farthest.end
     weighed = trace_geodesic(time, response, mask, thread[0], end_inset=1.0)
     assert np.hypot(*(weighed.end - thread[-1])) < 2.0, weighed.end
