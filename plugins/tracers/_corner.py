@@ -93,7 +93,7 @@ def branches_around(
 
 
 def junction_corner(
-    centerline: np.ndarray, region: np.ndarray, *, max_turn_deg: float = 45.0, chord_px: int = 12,
+    centerline: np.ndarray, region: np.ndarray, *, max_turn_deg: float = 50.0, chord_px: int = 12,
     radius_px: float = 10.0, after_px: float = 20.0, smoothing_px: float = 2.0, clear_px: int = 3,
 ) -> float | None:
     """The arc length (px from the start) of the centreline's first point turning by more than

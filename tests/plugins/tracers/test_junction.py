@@ -57,10 +57,10 @@ def test_junction_corner_finds_a_turn_onto_a_joining_line_only():
 
 
 def crease_scene():
-    """A thread (10, 35) → (100, 35) ending on a crease that crosses its end at 60°; the arrival
+    """A thread (10, 35) → (100, 35) ending on a crease that crosses its end at 75°; the arrival
     map from the tip reaches the crease's two ends last."""
     thread = line([10.0, 35.0], [100.0, 35.0])
-    crease = through([100.0, 35.0], -60.0, 38.0)
+    crease = through([100.0, 35.0], -75.0, 34.0)
     response = np.maximum(ridge_response(SHAPE, thread), ridge_response(SHAPE, crease))
     time = grid_arrival(ridge_cost(response), (10, 35))
     return time, response, response > 0.2, thread
