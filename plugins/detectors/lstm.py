@@ -42,7 +42,7 @@ from typing import Any
 import cv2
 import numpy as np
 from pydantic import Field
-from suturekit.framework.errors import UsageError
+from suturekit.framework.errors import ReconstructionError, UsageError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Detector, DetectorParams, StageContext
@@ -356,7 +356,7 @@ class LSTMDetector(Detector):
         try:
             if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
                 refined = {v: self._seen[v][2] for v in ("left", "right")}
-                outputs = self._choose_both(outputs, refined)
+                outputs = self._choose_both(outputs, refined, ctx)
                 if self.params.stereo_search:
                     for view, other in (("left", "right"), ("right", "left")):
                         found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
@@ -364,20 +364,23 @@ class LSTMDetector(Detector):
                             # the find competes with all of that view's refined candidates
                             both = np.vstack([refined[other], found[None]])
                             refined[other] = suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], self.params.nms_radius_px)
-                            outputs = self._choose_both(outputs, refined)
+                            outputs = self._choose_both(outputs, refined, ctx)
         finally:
             self._seen = {}
         return super().reconcile(outputs, ctx)
 
-    def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """Each view's candidates chosen (`choose`) from its refined ones weighed by the other
-        view's support (``stereo_weight``); the tips are each view's best."""
+        view's support (``stereo_weight``); the tips are each view's best. Without ``fallback`` a
+        view may be left with none (a competitor gained): a `ReconstructionError`, as in `run`."""
         support = stereo_support(refined["left"], refined["right"], self.params.stereo_row_tolerance_px)
         out = dict(outputs)
         for view, backing in zip(("left", "right"), support):
             weighed = refined[view].copy()
             weighed[:, 2] = weigh_by_support(weighed[:, 2], backing, self.params.stereo_weight)
             cand = self.choose(weighed)
+            if len(cand) == 0:
+                raise ReconstructionError("no tip candidate found after the stereo weighing", stage=ctx.stage, view=view)
             out[view] = {**outputs[view], "candidates": cand, "tip": cand[0, :2].copy()}
         return out
 

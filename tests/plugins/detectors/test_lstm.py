@@ -381,3 +381,20 @@ def test_reconcile_prefers_the_tip_both_views_see():
     kept = alone.reconcile({v: dict(o) for v, o in outputs.items()}, _ctx(None))
     assert all(len(kept[v]["candidates"]) == 1 for v in ("left", "right"))
     assert kept["left"]["tip"].tolist() == [120.0, 80.0]
+
+
+def test_without_fallback_a_view_left_without_candidates_is_a_reconstruction_error():
+    from suturekit.framework.errors import ReconstructionError
+
+    # right: alone its best (odds 2) is the tip with probability 0.625; the left view's support
+    # (0.99) lifts its rival's odds from 0.2 to 1.8, and one tip per view leaves neither at 0.45
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False, fallback=False))
+    picture = np.zeros((100, 600), np.float32)
+    refined = {"left": np.array([[500.0, 60.0, 0.99]]), "right": np.array([[100.0, 300.0, 2 / 3], [400.0, 61.0, 1 / 6]])}
+    alone = {v: detector.choose(r) for v, r in refined.items()}
+    assert alone["right"][:, :2].tolist() == [[100.0, 300.0]] and alone["right"][0, 2] == pytest.approx(0.625)
+    outputs = {v: {"tip": c[0, :2].copy(), "candidates": c} for v, c in alone.items()}
+    detector._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    with pytest.raises(ReconstructionError, match=r"detect\[right\].*stereo weighing"):
+        detector.reconcile(outputs, StageContext(stage="detect", view=None, rng=np.random.default_rng(0)))
+    assert detector._seen == {}
