@@ -114,6 +114,29 @@ def _interpolate_disparity(
     return out
 
 
+def refill_gaps(points: np.ndarray, disparity: np.ndarray, measured: np.ndarray, window: float, max_slope: float,
+                min_gap_px: float = 6.0) -> np.ndarray:
+    """``disparity`` with each gap longer than ``min_gap_px`` (arc px) between ``measured`` points
+    interpolated anew from the measured disparities (`_interpolate_disparity`: Hermite, slopes
+    from the measured points on either side). The row matches' interpolation across a long
+    stretch along the rows swings with its end slopes, which the tracing error of both views
+    throws off; the measured disparities are steadier. Before the first and after the last
+    measured point nothing changes."""
+    out = np.asarray(disparity, dtype=np.float64).copy()
+    known = np.flatnonzero(measured)
+    if len(known) < 2:
+        return out
+    s = arc_length(points)
+    gap = np.searchsorted(known, np.arange(len(s)), side="right") - 1
+    inside = (gap >= 0) & (gap < len(known) - 1) & ~np.asarray(measured, dtype=bool)
+    width = np.zeros(len(s))
+    width[inside] = s[known[gap[inside] + 1]] - s[known[gap[inside]]]
+    wide = inside & (width > min_gap_px)
+    if wide.any():
+        out[wide] = _interpolate_disparity(s[wide], s[known], out[known], window, max_slope)
+    return out
+
+
 def _row_noise(s: np.ndarray, d: np.ndarray, slope: np.ndarray) -> float:
     """The centrelines' noise in rows (px) implied by the row matches: a row error e moves a
     crossing by e / slope, so the matched disparities' jitter (a robust second-difference
@@ -382,6 +405,7 @@ class InterpolatedParams(Params):
     photometric_along_px: float = Field(6.0, gt=0, le=50, description="with photometric: the compared patch reaches this far (px) either way along the thread")
     photometric_across_px: float = Field(4.0, gt=0, le=50, description="with photometric: and this far either way across it (the thread's half-width and a margin)")
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
+    photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
 
 
@@ -423,6 +447,8 @@ class Interpolated(Matcher):
                 along_px=p.photometric_along_px, across_px=p.photometric_across_px,
                 search_px=p.photometric_search_px, min_slope=p.photometric_min_slope,
             )
+            if p.photometric_refill:
+                disparity = refill_gaps(result.left, disparity, measured, 3.0 * p.slope_window_px, p.max_disparity_slope)
             right = np.column_stack([result.left[:, 0] - disparity, result.left[:, 1]])
             ctx.log("photometric", result.left[measured])
         return {"left": result.left, "right": right}

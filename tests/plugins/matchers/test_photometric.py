@@ -110,3 +110,22 @@ def test_the_interpolated_matcher_uses_the_images_with_photometric(pair):
         errors[photometric] = np.abs(disparity - true_disparity(out["left"][:, 1])).mean()
     assert errors[False] > 0.3
     assert errors[True] < 0.1
+
+
+def test_refill_gaps_interpolates_a_long_gap_anew_from_the_measured_disparities():
+    from suturekit.plugins.matchers.interpolated import refill_gaps
+
+    x = np.arange(0.0, 200.0)
+    points = np.column_stack([x, np.full_like(x, 50.0)])
+    truth = 40.0 + 0.0004 * (x - 100.0) ** 2  # a gently curving disparity profile
+    measured = ((x < 60) | (x > 140)) & (x % 2 == 0)  # every other point, as refine_disparity measures
+    given = truth.copy()
+    given[~measured] += 3.0 * np.sin(x[~measured] / 9.0)  # a row interpolation that swings
+    refilled = refill_gaps(points, given, measured, window=18.0, max_slope=1.0)
+    gap = (x > 58) & (x < 142)
+    assert np.abs(given[gap] - truth[gap]).max() > 2.0
+    assert np.abs(refilled[gap] - truth[gap]).max() < 0.3
+    # short gaps (one point between two measured ones) and the measured points stay as given
+    short = ~measured & ~gap  # one point between two measured ones
+    np.testing.assert_array_equal(refilled[short], given[short])
+    np.testing.assert_array_equal(refilled[measured], given[measured])
