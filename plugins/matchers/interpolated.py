@@ -25,6 +25,14 @@ robust where plain row matching fails:
    (onto a crease, a highlight) and the other did not, the overshoot has no partner in the other
    view; extrapolating the last disparity over it would add a stretch of thread that neither
    view supports.
+5. **From the images** (``photometric``, off by default, on in ``best``). The row crossings carry
+   both views' tracing errors into the disparity; with ``photometric`` it is then measured by
+   comparing a strip along the thread in the left image with the right image shifted along the
+   row (`photometric.refine_disparity`), so only the left trace's error is left, and across the
+   thread, where it moves the depth least. A stretch along the rows between measured points is
+   interpolated anew from the measured disparities (`refill_gaps`, ``photometric_refill``): the
+   row matches' interpolation across it swings with end slopes that both views' tracing errors
+   throw off.
 
 Matched right points are returned on the same row as their left points, so eq. 23 applies
 directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
