@@ -10,9 +10,9 @@ Polylines are (N, 2) float64 arrays of (x, y) pixels, x the column and y the row
 """
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from scipy import ndimage
+from suturekit.framework.imageops import sample_cubic  # noqa: F401 - part of this module's surface
 from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 
@@ -76,26 +76,6 @@ def sample_bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
     values = ndimage.map_coordinates(
         np.asarray(field, dtype=np.float32), [flat[:, 1], flat[:, 0]], order=1, mode="nearest"
     )
-    return values.reshape(shape)
-
-
-def sample_cubic(field: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``field`` at sub-pixel (x, y) points by cubic convolution (OpenCV's 4x4 kernel), edges
-    replicated. Smoother than bilinear, whose kinks at pixel centres pull a fitted peak towards
-    the nearest pixel."""
-    points = np.asarray(points, dtype=np.float32)
-    shape = points.shape[:-1]
-    flat = points.reshape(-1, 2)
-    count = len(flat)
-    width = 1024  # OpenCV maps must stay under 32767 rows and columns
-    rows = max(-(-count // width), 1)
-    grid = np.zeros((rows * width, 2), np.float32)
-    grid[:count] = flat
-    grid = grid.reshape(rows, width, 2)
-    values = cv2.remap(
-        np.asarray(field, dtype=np.float32), grid[..., 0], grid[..., 1], cv2.INTER_CUBIC,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).reshape(-1)[:count]
     return values.reshape(shape)
 
 
