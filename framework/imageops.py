@@ -100,6 +100,20 @@ def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
     return _darker_or_brighter(float(median), float(low), float(high))
 
 
+def polarity_at_tip(image: np.ndarray, tip: np.ndarray) -> str:
+    """`auto_polarity` of the image's luma (`to_gray`) at the tip, converting only the window
+    round the tip that it reads (a whole 1920x1080 colour image costs some 0.1 s to convert);
+    a tip off the image reads the whole image, as `auto_polarity` does."""
+    image = np.asarray(image)
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    reach = TIP_RING_RADII[1] + 2
+    x0, y0 = max(0, round(x) - reach), max(0, round(y) - reach)
+    crop = image[y0 : max(y0, round(y) + reach + 1), x0 : max(x0, round(x) + reach + 1)]
+    if crop.size == 0:
+        return auto_polarity(to_gray(image), tip)
+    return auto_polarity(to_gray(crop), np.array([x - x0, y - y0]))
+
+
 def _darker_or_brighter(background: float, low: float, high: float) -> str:
     return "dark" if background - low >= high - background else "bright"
 

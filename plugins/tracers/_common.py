@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
-from suturekit.framework.imageops import auto_polarity, to_gray
+from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
@@ -267,7 +267,7 @@ def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any)
     window = (rows, cols)
     image = inputs.get("image")
     if params.end_inset_bright is not None and image is not None:
-        if auto_polarity(to_gray(image), tip) == "bright":
+        if polarity_at_tip(image, tip) == "bright":
             params = params.model_copy(update={"end_inset": params.end_inset_bright})
     try:
         trace = trace_fn(

@@ -76,21 +76,37 @@ def find_detours(
         return (unit * heading).sum(-1) / norm >= cos_max
 
     ok &= aligned(np.broadcast_to(before, chord.shape)) & aligned(after)
+    rows, cols = np.nonzero(ok)
+    on_mask = np.zeros_like(ok)
+    on_mask[rows, cols] = _chords_on(path[i[rows, 0]], path[j[rows, cols]], on_thread)
     detours: list[tuple[int, int]] = []
     next_free = 0
-    rows = np.flatnonzero(ok.any(axis=1))
-    for r in rows:
+    for r in np.flatnonzero(ok.any(axis=1)):
         start = int(i[r, 0])
         if start < next_free:
             continue
-        for k in np.flatnonzero(ok[r])[::-1]:  # the longest detour from here first
-            stop = int(j[r, k])
-            line = join_pixels(np.array([path[start], path[stop]]))
-            if on_thread[line[:, 1], line[:, 0]].all():
-                detours.append((start, stop))
-                next_free = stop
-                break
+        passing = np.flatnonzero(ok[r] & on_mask[r])
+        if len(passing):  # the longest detour from here
+            detours.append((start, int(j[r, passing[-1]])))
+            next_free = detours[-1][1]
     return detours
+
+
+def _chords_on(starts: np.ndarray, stops: np.ndarray, on_thread: np.ndarray, batch: int = 4096) -> np.ndarray:
+    """For each chord starts[k] -> stops[k] ((K, 2) int pixels), whether every pixel of its
+    straight 8-connected run (exactly `join_pixels`'s) is on ``on_thread``; in batches, all
+    chords of a batch at once."""
+    out = np.zeros(len(starts), dtype=bool)
+    for lo in range(0, len(starts), batch):
+        a, b = starts[lo : lo + batch], stops[lo : lo + batch]
+        delta = b - a
+        steps = np.abs(delta).max(axis=1)
+        n = np.maximum(steps, 1)
+        k = np.minimum(np.arange(int(steps.max()) + 1)[None, :], n[:, None])  # past its end: its last pixel
+        t = k / n[:, None]  # as join_pixels: k / n, k = 0..n
+        pixels = np.floor(a[:, None, :] + t[..., None] * delta[:, None, :] + 0.5).astype(np.int64)
+        out[lo : lo + batch] = on_thread[pixels[..., 1], pixels[..., 0]].all(axis=1)
+    return out
 
 
 def cut_detours(path: np.ndarray, on_thread: np.ndarray, **options) -> np.ndarray:

@@ -136,3 +136,17 @@ def test_sample_cubic_is_exact_on_pixels_and_halfway_along_a_ramp():
     # elsewhere it leans by at most ~0.05 px
     quarter = sample_cubic(ramp, np.array([[3.25, 5.0]]))
     assert abs(quarter[0] / 0.5 - 3.25) < 0.06
+
+
+def test_polarity_at_tip_reads_the_window_round_the_tip_as_auto_polarity_does():
+    from suturekit.framework.imageops import auto_polarity, polarity_at_tip, to_gray
+
+    rng = np.random.default_rng(5)
+    image = (rng.random((120, 200, 3)) * 60 + 150).astype(np.uint8)  # a light, noisy board
+    image[60:63, 40:160] = 30  # a dark thread; its tip at (40, 61)
+    image[20:23, 100:180] = 250  # a bright one elsewhere, its tip at (100, 21)
+    for tip in ((40.0, 61.0), (100.0, 21.0), (2.0, 1.0), (199.0, 119.0), (-50.0, 400.0)):
+        tip = np.array(tip)
+        assert polarity_at_tip(image, tip) == auto_polarity(to_gray(image), tip)
+    assert polarity_at_tip(image, np.array([40.0, 61.0])) == "dark"
+    assert polarity_at_tip(image, np.array([100.0, 21.0])) == "bright"

@@ -84,3 +84,17 @@ def test_the_tracers_cut_the_swing(trace):  # on by default in front-back only
     cut = trace(time, response, mask, thread[0], detour_px=45.0, **alone)
     assert np.abs(cut.centerline[:, 1] - 20).max() < 4.0
     assert np.hypot(*(cut.end - thread[-1])) < 2.0
+
+
+def test_chords_on_reads_exactly_the_pixels_join_pixels_draws():
+    from suturekit.plugins.tracers._detour import _chords_on
+    from suturekit.plugins.tracers._walk import join_pixels
+
+    rng = np.random.default_rng(11)
+    on_thread = rng.random((80, 90)) < 0.97  # a few holes, so some chords cross one
+    starts = rng.integers(0, [90, 80], size=(300, 2))
+    stops = np.clip(starts + rng.integers(-30, 31, size=(300, 2)), 0, [89, 79])
+    expected = [bool(on_thread[p[:, 1], p[:, 0]].all()) for p in (join_pixels(np.array([a, b])) for a, b in zip(starts, stops))]
+    got = _chords_on(starts, stops, on_thread, batch=64)
+    assert list(got) == expected
+    assert 0 < sum(expected) < len(expected)
