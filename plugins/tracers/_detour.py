@@ -66,26 +66,28 @@ def find_detours(
     ok &= span >= min_ratio * length + min_extra_px
     if not ok.any():
         return []
+    # the heading and mask tests only for the pairs that passed the cheap ones
+    rows, cols = np.nonzero(ok)
+    starts, stops = i[rows, 0], j[rows, cols]
+    chord, length = chord[rows, cols], length[rows, cols]
     cos_max = np.cos(np.radians(max_angle_deg))
-    before = points[i] - points[i - heading_px]
-    after = points[j + heading_px] - points[j]
-    unit = chord / np.maximum(length, 1e-12)[..., None]
+    unit = chord / np.maximum(length, 1e-12)[:, None]
 
     def aligned(heading: np.ndarray) -> np.ndarray:
-        norm = np.maximum(np.hypot(heading[..., 0], heading[..., 1]), 1e-12)
+        norm = np.maximum(np.hypot(heading[:, 0], heading[:, 1]), 1e-12)
         return (unit * heading).sum(-1) / norm >= cos_max
 
-    ok &= aligned(np.broadcast_to(before, chord.shape)) & aligned(after)
-    rows, cols = np.nonzero(ok)
-    on_mask = np.zeros_like(ok)
-    on_mask[rows, cols] = _chords_on(path[i[rows, 0]], path[j[rows, cols]], on_thread)
+    keep = aligned(points[starts] - points[starts - heading_px]) & aligned(points[stops + heading_px] - points[stops])
+    keep[keep] = _chords_on(path[starts[keep]], path[stops[keep]], on_thread)
+    ok[:] = False
+    ok[rows[keep], cols[keep]] = True
     detours: list[tuple[int, int]] = []
     next_free = 0
     for r in np.flatnonzero(ok.any(axis=1)):
         start = int(i[r, 0])
         if start < next_free:
             continue
-        passing = np.flatnonzero(ok[r] & on_mask[r])
+        passing = np.flatnonzero(ok[r])
         if len(passing):  # the longest detour from here
             detours.append((start, int(j[r, passing[-1]])))
             next_free = detours[-1][1]
