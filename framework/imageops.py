@@ -49,6 +49,15 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(gray, dtype=np.float32)
 
 
+def to_float(image: np.ndarray) -> np.ndarray:
+    """HxW or HxWxC as float32, uint8 divided by 255 and uint16 by 65535 (so in [0, 1]); other
+    dtypes converted as they are. The colour counterpart of `to_gray`, for stages that compare
+    colours."""
+    image = np.asarray(image)
+    scale = 1.0 / 65535.0 if image.dtype == np.uint16 else 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
+    return image.astype(np.float32) * np.float32(scale)
+
+
 def _tip_window(image: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The image's pixels within `TIP_RING_RADII`[1] of the tip (x, y) (a square window, clipped
     to the image) and each one's squared distance from the tip; None when the window is empty."""
@@ -140,8 +149,7 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     if tip is None or image.ndim != 3 or image.shape[2] < 3:
         gray = to_gray(image)
         return gray, auto_polarity(gray, tip), None
-    scale = 1.0 / 65535.0 if image.dtype == np.uint16 else 1.0 / 255.0 if image.dtype == np.uint8 else 1.0
-    colour = image[:, :, :3].astype(np.float32) * np.float32(scale)
+    colour = to_float(image[:, :, :3])
     height, width = colour.shape[:2]
     window = _tip_window(colour, tip)
     if window is None:

@@ -23,14 +23,7 @@ is interpolated along the thread from its neighbours.
 from __future__ import annotations
 
 import numpy as np
-from suturekit.framework.imageops import sample_cubic
-
-
-def _as_float(image: np.ndarray) -> np.ndarray:
-    """HxW or HxWxC as float32 in [0, 1] for uint8 and uint16, as is otherwise."""
-    image = np.asarray(image)
-    scale = 1.0 / 255 if image.dtype == np.uint8 else (1.0 / 65535 if image.dtype == np.uint16 else 1.0)
-    return image.astype(np.float32) * np.float32(scale)
+from suturekit.framework.imageops import sample_cubic, to_float
 
 
 def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
@@ -94,7 +87,7 @@ def refine_disparity(
     x1 = int(np.ceil(max(patch[..., 0].max(), moved[..., 0].max())) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
     origin = np.array([x0, y0], np.float32)
-    left_crop, right_crop = _as_float(left_image[y0:y1, x0:x1]), _as_float(right_image[y0:y1, x0:x1])
+    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
     reference = sample_cubic(left_crop, patch - origin)  # (N, P[, C])
     reference -= reference.mean(axis=1, keepdims=True)
     candidate = sample_cubic(right_crop, moved - origin)  # (N, K, P[, C])

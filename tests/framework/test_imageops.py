@@ -150,3 +150,14 @@ def test_polarity_at_tip_reads_the_window_round_the_tip_as_auto_polarity_does():
         assert polarity_at_tip(image, tip) == auto_polarity(to_gray(image), tip)
     assert polarity_at_tip(image, np.array([40.0, 61.0])) == "dark"
     assert polarity_at_tip(image, np.array([100.0, 21.0])) == "bright"
+
+
+def test_to_float_scales_by_dtype_and_keeps_the_channels():
+    from suturekit.framework.imageops import to_float
+
+    assert to_float(np.full((2, 3, 3), 255, np.uint8)).max() == 1.0
+    assert to_float(np.full((2, 3), 65535, np.uint16)).min() == 1.0
+    floats = np.linspace(0, 1, 12).reshape(2, 2, 3)
+    out = to_float(floats)
+    assert out.dtype == np.float32 and out.shape == (2, 2, 3)
+    np.testing.assert_allclose(out, floats, atol=1e-7)
