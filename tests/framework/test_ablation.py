@@ -139,3 +139,14 @@ def test_side_by_side_recording(scene_set, tmp_path):
         assert f"/variants/{name}/left/image" in paths and f"/variants/{name}/left/arrival/time" in paths
     assert reader.blueprints()
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_every_shipped_ablation_loads_and_validates():
+    from suturekit.framework.pipeline import builtin_files, builtin_pipelines
+
+    shipped = sorted(set(builtin_files()) - set(builtin_pipelines()))
+    assert {"ablation-paper", "ablation-best"} <= set(shipped)
+    for name in shipped:
+        ablation = load_ablation(name)
+        names = [v.name for v in ablation.variants]
+        assert "base" in names and len(names) >= 2 and len(set(names)) == len(names), name
