@@ -25,6 +25,8 @@ from __future__ import annotations
 import numpy as np
 from suturekit.framework.imageops import sample_cubic, to_float
 
+from .polyline import arc_length
+
 
 def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
     """Unit tangents from chords ``chord`` samples either way (steadier than neighbours)."""
@@ -66,7 +68,7 @@ def refine_disparity(
     measured_all = np.zeros(len(all_points), dtype=bool)
     if len(all_points) < 2:
         return all_given.copy(), measured_all
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(all_points, axis=0).T))])
+    arc = arc_length(all_points)
     # measured every ``spacing_px`` along the arc (the patches overlap; the correction between
     # them is interpolated)
     at = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
