@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._walk import join_pixels
+from ._walk import join_pixels, line_runs
 
 
 def find_detours(
@@ -96,17 +96,11 @@ def find_detours(
 
 def _chords_on(starts: np.ndarray, stops: np.ndarray, on_thread: np.ndarray, batch: int = 4096) -> np.ndarray:
     """For each chord starts[k] -> stops[k] ((K, 2) int pixels), whether every pixel of its
-    straight 8-connected run (exactly `join_pixels`'s) is on ``on_thread``; in batches, all
+    straight 8-connected run (`line_runs`, as `join_pixels` draws it) is on ``on_thread``; in batches, all
     chords of a batch at once."""
     out = np.zeros(len(starts), dtype=bool)
     for lo in range(0, len(starts), batch):
-        a, b = starts[lo : lo + batch], stops[lo : lo + batch]
-        delta = b - a
-        steps = np.abs(delta).max(axis=1)
-        n = np.maximum(steps, 1)
-        k = np.minimum(np.arange(int(steps.max()) + 1)[None, :], n[:, None])  # past its end: its last pixel
-        t = k / n[:, None]  # as join_pixels: k / n, k = 0..n
-        pixels = np.floor(a[:, None, :] + t[..., None] * delta[:, None, :] + 0.5).astype(np.int64)
+        pixels, _ = line_runs(starts[lo : lo + batch], stops[lo : lo + batch])
         out[lo : lo + batch] = on_thread[pixels[..., 1], pixels[..., 0]].all(axis=1)
     return out
 

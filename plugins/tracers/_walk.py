@@ -119,20 +119,29 @@ def _step_on_ring(
     return float(t[k]), int(nx[k]), int(ny[k])
 
 
+def line_runs(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The straight 8-connected pixel runs from each start to its stop ((K, 2) int pixels), all
+    at once: (K, M + 1, 2) int64 pixels, run k's n_k + 1 pixels first (start to stop, n_k the
+    larger of |dx| and |dy|) and its stop repeated after them, and the steps n (K,)."""
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
+    delta = np.asarray(stops, dtype=np.int64).reshape(-1, 2) - starts
+    steps = np.abs(delta).max(axis=1) if len(delta) else np.zeros(0, np.int64)
+    n = np.maximum(steps, 1)
+    k = np.minimum(np.arange(int(steps.max(initial=0)) + 1)[None, :], n[:, None])
+    t = k / n[:, None]
+    pixels = np.floor(starts[:, None, :] + t[..., None] * delta[:, None, :] + 0.5).astype(np.int64)
+    return pixels, steps
+
+
 def join_pixels(points: np.ndarray) -> np.ndarray:
-    """Join consecutive pixels with straight 8-connected runs, so steps longer than one pixel
-    become a connected pixel path. (N, 2) int → (M, 2) int64."""
+    """Join consecutive pixels with straight 8-connected runs (`line_runs`), so steps longer than
+    one pixel become a connected pixel path. (N, 2) int → (M, 2) int64."""
     points = np.asarray(points, dtype=np.int64).reshape(-1, 2)
     if len(points) < 2:
         return points.copy()
-    pieces = [points[:1]]
-    for a, b in pairwise(points):
-        n = int(np.abs(b - a).max())
-        if n == 0:
-            continue
-        t = np.arange(1, n + 1) / n
-        pieces.append(np.floor(a + t[:, None] * (b - a) + 0.5).astype(np.int64))
-    return np.concatenate(pieces)
+    pixels, steps = line_runs(points[:-1], points[1:])
+    keep = (np.arange(1, pixels.shape[1])[None, :] <= steps[:, None])  # each run without its start
+    return np.concatenate([points[:1], pixels[:, 1:][keep]])
 
 
 @dataclass(frozen=True)
