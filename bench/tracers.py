@@ -2,12 +2,14 @@
 error, success rate and time per trace, for front-back and geodesic.
 
     .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
-        [--cache DIR] [--timing-runs 3]
+        [--cache DIR] [--timing-runs 3] [--no-stereo]
 
 Each scene is rendered, rectified, filtered (the Frangi plugin, polarity from the tip; its other
 parameters the defaults unless given) and marched (MFMM, early stop on the tip's mask component as the solver plugins do, or with --stop mask
 on the whole mask) once per view; both tracers then run on the same arrival map from the truth
-tip. With --cache DIR the prepared views (filter response, mask, arrival map) are stored there
+tip, and the two views' traces of each scene are checked against each other as the tracer
+plugins do (`stereo_check`: a view whose end is off the other's end row is traced again from
+it; --no-stereo: each view alone, the pure functions' result). With --cache DIR the prepared views (filter response, mask, arrival map) are stored there
 and read back on the next run with the same size, filter parameters and stop, so a tracer change
 is measured in seconds. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
 means are over the successful traces; time is the tracer alone, best of 3.
@@ -29,9 +31,16 @@ from helpers.tracer_scenes import STOPS, OutOfFrame, View, prepare_view, scores
 from suturekit.framework.errors import ReconstructionError, UsageError
 from suturekit.framework.pipeline import parse_assignments
 from suturekit.framework.synth import SCENARIOS, generate_scene
-from suturekit.plugins.tracers import trace_front_back, trace_geodesic
+from suturekit.plugins.tracers import (
+    FrontBackParams,
+    GeodesicParams,
+    trace_front_back,
+    trace_geodesic,
+)
+from suturekit.plugins.tracers._plugin import PreparedView, check_stereo
 
 TRACERS = {"front-back": trace_front_back, "geodesic": trace_geodesic}
+TRACER_PARAMS = {"front-back": FrontBackParams, "geodesic": GeodesicParams}
 SUCCESS_END_PX = 10.0
 
 
@@ -52,6 +61,8 @@ def main() -> None:
     parser.add_argument("--stop", choices=STOPS, default="component", help="solver early stop: the mask component holding the tip, as the solver plugins do (default), or the whole mask")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     parser.add_argument("--cache", type=Path, help="store the prepared views in this folder and read them back on later runs")
+    parser.add_argument("--no-stereo", dest="stereo", action="store_false",
+                        help="trace each view alone: no check of the pair's two traces against each other (the plugins' stereo_check)")
     parser.add_argument("--timing-runs", type=int, default=3, help="time each tracer as the best of this many runs (0: no timing)")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
@@ -71,6 +82,7 @@ def main() -> None:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
             scene = None
+            views: dict[str, View] = {}
             for view_name in ("left", "right"):
                 try:
                     cached = _cache_path(args.cache, size, filter_params, args.stop, seed, scenario, view_name)
@@ -78,23 +90,35 @@ def main() -> None:
                     if view is None:
                         scene = scene or generate_scene(seed, scenario, size=size)
                         view = _prepare_cached(scene, view_name, filter_params, args.stop, cached)
+                    views[view_name] = view
                 except OutOfFrame as exc:
                     skipped.append(f"{scenario} seed {seed} {view_name}: {exc}")
-                    continue
-                for name, fn in TRACERS.items():
-                    row = {"scenario": scenario, "seed": seed, "view": view_name}
+            for name, fn in TRACERS.items():
+                rows, traces = {}, {}
+                for view_name, view in views.items():
+                    row = rows[view_name] = {"scenario": scenario, "seed": seed, "view": view_name}
                     try:
-                        trace = fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
-                        row.update(scores(trace, view))
+                        traces[view_name] = fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
                         best = np.nan
                         for _ in range(args.timing_runs):
                             t0 = time.perf_counter()
                             fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
                             best = np.fmin(best, time.perf_counter() - t0)
                         row["time_ms"] = 1e3 * best
-                        row["ok"] = row["end_px"] <= SUCCESS_END_PX
                     except ReconstructionError as exc:
                         row.update(ok=False, error=str(exc))
+                if args.stereo and len(traces) == 2:
+                    # both views of the pair checked against each other, as the tracer plugins do
+                    prepared = {v: _prepared(views[v], TRACER_PARAMS[name]) for v in traces}
+                    decision, again = check_stereo(prepared, {v: t.centerline for v, t in traces.items()}, fn, TRACER_PARAMS[name]())
+                    if again is not None:
+                        traces[decision.view] = again
+                        rows[decision.view]["stereo"] = True
+                for view_name, trace in traces.items():
+                    row = rows[view_name]
+                    row.update(scores(trace, views[view_name]))
+                    row["ok"] = row["end_px"] <= SUCCESS_END_PX
+                for row in rows.values():
                     results[name].append(row)
                     if args.verbose:
                         print(name, _line(row), flush=True)
@@ -150,13 +174,19 @@ def _load_view(path: Path) -> View:
                     data["centerline"], tuple(int(v) for v in data["shape"]), valid if valid.size else None)
 
 
+def _prepared(view: View, params_type) -> PreparedView:
+    """A bench view as a tracer plugin's prepared view (the whole map, the default params)."""
+    return PreparedView(view.time, view.response, view.mask, np.asarray(view.tip, np.float64), view.valid,
+                        np.zeros(2), params_type())
+
+
 def _line(row: dict) -> str:
     head = f"{row['scenario']:14s} seed {row['seed']} {row['view']:5s}"
     if "error" in row:
         return f"{head} ERROR {row['error']}"
     return (
         f"{head} end {row['end_px']:6.2f} turn {row['turning_px']:6.1f} 2D mean {row['mean2d_px']:.3f} "
-        f"max {row['max2d_px']:.2f} {row.get('time_ms', float('nan')):.1f} ms"
+        f"max {row['max2d_px']:.2f} {row.get('time_ms', float('nan')):.1f} ms{' (traced again: stereo)' if row.get('stereo') else ''}"
     )
 
 

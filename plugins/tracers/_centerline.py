@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import ndimage
-from suturekit.framework.imageops import sample_cubic  # noqa: F401 - part of this module's surface
+from suturekit.framework.imageops import sample_cubic
 from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
 

@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
-from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params
 
 from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
@@ -63,6 +62,9 @@ class TracerParams(Params):
     detour_px: float = Field(45.0, ge=0, le=200, description="a stretch of a way down to the tip (the traced path, and each candidate end's) that swings off the thread's line and rejoins it, the chord between them at most this long (px), on the thread's mask and along the path's heading before and after, and the stretch at least detour_ratio times the chord (+4 px), is replaced by the chord (a swing into a blob or patch beside the thread; `cut_detours`; 0: off)")
     detour_ratio: float = Field(1.1, gt=1, le=10, description="with detour_px: a detour is at least this many times as long as its chord (1.1, measured on the tuning seeds: no truth centreline has such a stretch)")
     junction_turn_deg: float = Field(50.0, gt=0, le=180, description="the centreline is cut at its first turn sharper than this (between 12 px chords) where another line joins the thread's mask (a run of it on a 10 px circle that the path does not pass through): the path turned off the thread's end onto a crease or a line touching it (`junction_corner`; on the six tuning seed sets the truth centrelines turn by at most 43° there; 50, measured on them: 45 also cut a thread turning at a crossing, 55 and 60 won no more; 180: no cut)")
+    stereo_check: bool = Field(True, description="after both views are traced, the ends' rectified rows are compared: more than stereo_row_px apart, a view went astray; each is traced again from ends on the other's end row and one new trace kept — one longer than before (it took a wrong, short line), else one shorter where the traces mostly agreed (it ran past the end) — if it ends on that row and shares more rows with the other view (`stereo_retrace`)")
+    stereo_row_px: float = Field(20.0, gt=0, le=1000, description="with stereo_check: the ends' rows may differ by this much (px) before a view counts as astray (sound traces differ by a few: their end errors along the thread)")
+    stereo_past_agreement: float = Field(0.8, ge=0, le=1, description="with stereo_check: a view is traced shorter (it ran past the end) only where the two traces shared at least this fraction of their rows (`row_agreement`; one that went astray from the tip shares few)")
     anchor_tip: bool = Field(False, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points); off: the paper's back propagation down to the tip's pixel")
 
 
@@ -91,6 +93,18 @@ def check_inputs(
     if not np.isfinite(time[tip_px[1], tip_px[0]]):
         raise ReconstructionError(f"the arrival map was not computed from the tip {tip_px}")
     return time, response, mask, tip_px
+
+
+def given_end(time: np.ndarray, end: Any) -> tuple[int, int]:
+    """The pixel of an end given to a tracer (``end=``): in the map and reached by the front,
+    else a ReconstructionError."""
+    try:
+        x, y = pixel_of(end, time.shape)
+    except ValueError as exc:
+        raise ReconstructionError(f"bad end: {exc}") from None
+    if not np.isfinite(time[y, x]):
+        raise ReconstructionError(f"the front did not reach the given end ({x}, {y})")
+    return x, y
 
 
 def find_thread(mask: np.ndarray, tip_px: tuple[int, int], p: TracerParams) -> ThreadComponent:
@@ -250,40 +264,3 @@ def reached_window(time: np.ndarray, tip: np.ndarray, margin: int = REACH_BEYOND
     x0 = max(0, min(int(cols[0]), int(np.floor(x))) - margin)
     x1 = min(width, max(int(cols[-1]), int(np.ceil(x))) + margin + 1)
     return slice(y0, y1), slice(x0, x1)
-
-
-def run_plugin(trace_fn, params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
-    """The plugin adapter: call a pure trace function, turn its failures into stage errors. With
-    a rectification in the context, the mask is cut to the valid (non-replicated) pixels. The
-    function runs on the window of the images that the front reached (`reached_window`); its
-    points are shifted back to the whole image's pixels. With ``end_inset_bright`` and the image
-    wired, a thread brighter than its background at the tip (`auto_polarity` on luma) takes
-    that end inset."""
-    time = np.asarray(inputs["time"])
-    valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
-    tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
-    rows, cols = reached_window(time, tip)
-    offset = np.array([cols.start, rows.start], dtype=np.float64)
-    window = (rows, cols)
-    image = inputs.get("image")
-    if params.end_inset_bright is not None and image is not None:
-        if polarity_at_tip(image, tip) == "bright":
-            params = params.model_copy(update={"end_inset": params.end_inset_bright})
-    try:
-        trace = trace_fn(
-            time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
-            valid=None if valid is None else valid[window], **params.model_dump()
-        )
-    except ReconstructionError as exc:
-        raise ReconstructionError(exc.reason, stage=ctx.stage, view=ctx.view or "") from None
-    if offset.any():
-        trace = Trace(*(np.asarray(a, dtype=np.float64) + offset if np.size(a) else a
-                        for a in (trace.centerline, trace.end, trace.turning_point, trace.contour, trace.front)))
-    if len(trace.front):
-        ctx.log("front", trace.front)
-    return {
-        "centerline": trace.centerline,
-        "end": trace.end,
-        "turning_point": trace.turning_point,
-        "contour": trace.contour,
-    }

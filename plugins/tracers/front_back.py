@@ -9,7 +9,6 @@ import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.plugin import StageContext, Tracer
 
 from ._common import (
     Trace,
@@ -17,12 +16,13 @@ from ._common import (
     check_inputs,
     find_thread,
     finish,
+    given_end,
     quick_pixels,
-    run_plugin,
     straighten,
     walk_step,
 )
 from ._ends import arrival_peaks, longest_thread
+from ._plugin import TracerPlugin
 from ._thread import end_in_roi
 from ._walk import arrival_slope, back_propagation, descent_path, front_propagation, ring_branches
 from .geodesic import GeodesicParams, thread_end
@@ -47,6 +47,7 @@ def trace_front_back(
     params: FrontBackParams | None = None,
     *,
     valid: np.ndarray | None = None,
+    end: tuple[float, float] | None = None,
     **options: Any,
 ) -> Trace:
     """Trace the thread from the tip on the arrival map, as Algorithm 2 does.
@@ -88,8 +89,10 @@ def trace_front_back(
     ``time`` is the arrival map from the tip (inf where not reached), ``response`` the filter
     response, ``mask`` the thread mask, ``tip`` (x, y); all in the same (rectified) pixels.
     ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
-    that show the original image, `valid_region`). Options are the fields of `FrontBackParams`.
-    Raises ReconstructionError when there is no thread to trace.
+    that show the original image, `valid_region`). ``end`` (x, y), if given, is the end: steps
+    2-4 and 6 are skipped and the path is its way down (step 5), then finished (step 7) — the
+    end found from the other view (`stereo_retrace`). Options are the fields of
+    `FrontBackParams`. Raises ReconstructionError when there is no thread to trace.
 
     Where this departs from the paper, and why (each can be turned off to get the paper's rule):
     the walk steps on a ring of radius ``step_px`` (1 is the paper's 8-neighbourhood), since on
@@ -108,6 +111,9 @@ def trace_front_back(
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
     step = p.step_px if p.step_px is not None else walk_step(thread)
+    if end is not None:
+        contour = straighten(back_propagation(time, given_end(time, end), step=step), thread, p)
+        return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
     # several lines may leave the tip (a distractor, a crease, the thread's own shadow): walk
     # each and keep the walk that goes farthest along a line before it turns
     walks = [
@@ -168,14 +174,13 @@ def _extend_along_thread(time, far: tuple[int, int] | None, end: tuple[int, int]
     return far if gap <= step + 1 else end
 
 
-class FrontBack(Tracer):
+class FrontBack(TracerPlugin):
     """Front and back propagation on the arrival map with a frozen set (Lu et al. 2020, Algorithm 2)."""
 
     name = "front-back"
     Params = FrontBackParams
 
-    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
-        return run_plugin(trace_front_back, self.params, inputs, ctx)  # type: ignore[arg-type]
+    trace_function = staticmethod(trace_front_back)
 
 
 @hookimpl

@@ -8,10 +8,10 @@ import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.plugin import StageContext, Tracer
 
-from ._common import Trace, TracerParams, check_inputs, find_thread, finish, run_plugin, straighten
+from ._common import Trace, TracerParams, check_inputs, find_thread, finish, given_end, straighten
 from ._ends import arrival_peaks, longest_thread
+from ._plugin import TracerPlugin
 from ._walk import arrival_slope, descent_path
 
 
@@ -96,6 +96,7 @@ def trace_geodesic(
     params: GeodesicParams | None = None,
     *,
     valid: np.ndarray | None = None,
+    end: tuple[float, float] | None = None,
     **options: Any,
 ) -> Trace:
     """Trace the thread as the minimal path from its far end back to the tip.
@@ -117,12 +118,17 @@ def trace_geodesic(
        (`finish`).
 
     ``valid`` (optional bool map) limits the thread to those pixels (e.g. the rectified pixels
-    that show the original image, `valid_region`). Options are the fields of `GeodesicParams`.
-    Raises ReconstructionError when there is no thread.
+    that show the original image, `valid_region`). ``end`` (x, y), if given, is the end: the
+    path is its way down (step 3), then finished (step 5) — the end found from the other view
+    (`stereo_retrace`). Options are the fields of `GeodesicParams`. Raises ReconstructionError
+    when there is no thread.
     """
     p = params if params is not None else GeodesicParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
+    if end is not None:
+        contour = straighten(descent_path(time, given_end(time, end)), thread, p)
+        return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
     threadlike = threadlike_pixels(time, response, mask, thread, p)
     end = thread_end(time, response, mask, thread, p, threadlike)
     if end is None:
@@ -143,14 +149,13 @@ def trace_geodesic(
     return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
 
 
-class Geodesic(Tracer):
+class Geodesic(TracerPlugin):
     """Farthest thread pixel in arrival time, then steepest descent back to the tip."""
 
     name = "geodesic"
     Params = GeodesicParams
 
-    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
-        return run_plugin(trace_geodesic, self.params, inputs, ctx)  # type: ignore[arg-type]
+    trace_function = staticmethod(trace_geodesic)
 
 
 @hookimpl

@@ -71,3 +71,16 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
         t = np.clip(((p - a) * ab).sum(1) / length2, 0.0, 1.0)
         out[i] = np.hypot(*(a + t[:, None] * ab - p).T).min()
     return out
+
+
+def lines_scene(shape, strong, faint=(), faint_level=0.45, sigma=1.2):
+    """A response with strong lines (1.0) and faint ones (``faint_level``), its mask and the
+    arrival map from the first strong line's first point."""
+    response = np.zeros(shape, np.float32)
+    for line in strong:
+        response = np.maximum(response, ridge_response(shape, line, sigma))
+    for line in faint:
+        response = np.maximum(response, faint_level * ridge_response(shape, line, sigma))
+    src = np.round(strong[0][0]).astype(int)
+    time = grid_arrival(ridge_cost(response), (int(src[0]), int(src[1])))
+    return time, response, response > 0.2

@@ -9,6 +9,7 @@ from helpers.tracing import (
     dense_polyline,
     distance_to_polyline,
     grid_arrival,
+    lines_scene,
     ridge_cost,
     ridge_response,
     u_curve,
@@ -195,19 +196,6 @@ def test_keypoints_resample_to_the_requested_count(u_scene):
     assert np.all(np.abs(steps - spacing) < 0.12 * spacing)  # chords across the bend are shorter
 
 
-def lines_scene(shape, strong, faint=(), faint_level=0.45, sigma=1.2):
-    """A response with strong lines (1.0) and faint ones (``faint_level``), its mask and the
-    arrival map from the first strong line's first point."""
-    response = np.zeros(shape, np.float32)
-    for line in strong:
-        response = np.maximum(response, ridge_response(shape, line, sigma))
-    for line in faint:
-        response = np.maximum(response, faint_level * ridge_response(shape, line, sigma))
-    src = np.round(strong[0][0]).astype(int)
-    time = grid_arrival(ridge_cost(response), (int(src[0]), int(src[1])))
-    return time, response, response > 0.2
-
-
 def test_front_back_keeps_to_the_thread_across_a_fainter_crossing_line():
     # a saturating potential (s = 10, w = 0.1) makes the faint line (0.45) about as quick as the
     # thread: eq. 22 alone follows it at the crossing; the response tie-break does not
@@ -262,7 +250,7 @@ def test_plugin_runs_on_the_reached_window(name, u_scene):
     thread as the pure function on the whole image, placed far from the image's origin."""
     from suturekit.plugins.tracers._common import reached_window
 
-    curve, time, response, mask = u_scene
+    curve, time, response, _ = u_scene
     big_time = np.full((300, 260), np.inf)
     big_time[150:250, 170:220] = time
     big_response = np.zeros((300, 260), np.float32)

@@ -1,0 +1,153 @@
+"""The adapter both tracer plugins share: one view traced by a pure trace function
+(`trace_view`), then the two views checked against each other (`TracerPlugin.reconcile`,
+`stereo_retrace`)."""
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.imageops import polarity_at_tip
+from suturekit.framework.plugin import Params, StageContext, Tracer
+
+from ._common import Trace, TracerParams, reached_window, valid_region
+from ._stereo import StereoDecision, ends_on_row, stereo_retrace
+
+VIEWS = ("left", "right")
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PreparedView:
+    """One view's tracer inputs cut to the window the front reached (`reached_window`): the
+    maps, the tip and the valid pixels in the window's pixels, ``offset`` (x, y) the window's
+    corner in the image, ``params`` as they apply to this view."""
+
+    time: np.ndarray
+    response: np.ndarray
+    mask: np.ndarray
+    tip: np.ndarray
+    valid: np.ndarray | None
+    offset: np.ndarray
+    params: TracerParams
+
+    def trace(self, trace_fn: Callable[..., Trace], end: np.ndarray | None = None) -> Trace:
+        """``trace_fn`` on the window (from ``end``, image pixels, if given), its points in the
+        image's pixels."""
+        trace = trace_fn(
+            self.time, self.response, self.mask, self.tip, valid=self.valid,
+            end=None if end is None else np.asarray(end, np.float64) - self.offset, **self.params.model_dump(),
+        )
+        if not self.offset.any():
+            return trace
+        return Trace(*(np.asarray(a, dtype=np.float64) + self.offset if np.size(a) else a
+                       for a in (trace.centerline, trace.end, trace.turning_point, trace.contour, trace.front)))
+
+
+def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> PreparedView:
+    """A view's inputs ready to trace: with a rectification in the context, the mask is cut to
+    the valid (non-replicated) pixels; the maps are cut to the window the front reached (an
+    early-stopped march leaves most of a large image unreached); with ``end_inset_bright`` and
+    the image wired, a thread brighter than its background at the tip (`polarity_at_tip` on
+    luma) takes that end inset."""
+    time = np.asarray(inputs["time"])
+    valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
+    tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
+    window = reached_window(time, tip)
+    rows, cols = window
+    offset = np.array([cols.start, rows.start], dtype=np.float64)
+    image = inputs.get("image")
+    if params.end_inset_bright is not None and image is not None and polarity_at_tip(image, tip) == "bright":
+        params = params.model_copy(update={"end_inset": params.end_inset_bright})
+    return PreparedView(
+        time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
+        None if valid is None else valid[window], offset, params,
+    )
+
+
+def check_stereo(
+    prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], trace_fn: Callable[..., Trace],
+    params: TracerParams,
+) -> tuple[StereoDecision, Trace | None]:
+    """The two views' traces (``centerlines``, image pixels) checked against each other
+    (`stereo_retrace`, with ``params``' ``stereo_row_px`` and ``stereo_past_agreement``); a view
+    that went astray is traced again by ``trace_fn`` on its ``prepared`` inputs from the other
+    view's end row (`ends_on_row`). Returns the decision and the new trace (None: keep both)."""
+
+    def candidates(view: str, row: float, x_range: tuple[float, float]) -> list[tuple[int, int]]:
+        v = prepared[view]
+        ox, oy = v.offset
+        mask = v.mask if v.valid is None else v.mask & v.valid
+        found = ends_on_row(v.time, v.response, mask, row - oy, (x_range[0] - ox, x_range[1] - ox))
+        return [(int(x + ox), int(y + oy)) for x, y in found]
+
+    def retrace(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
+        try:
+            trace = prepared[view].trace(trace_fn, np.asarray(end, np.float64))
+        except ReconstructionError:
+            return None
+        return trace.centerline, trace
+
+    return stereo_retrace(
+        centerlines, {v: prepared[v].tip + prepared[v].offset for v in VIEWS}, candidates, retrace,
+        row_px=params.stereo_row_px, past_agreement=params.stereo_past_agreement,
+    )
+
+
+def trace_outputs(trace: Trace) -> dict[str, Any]:
+    """A trace as the tracer kind's outputs."""
+    return {"centerline": trace.centerline, "end": trace.end, "turning_point": trace.turning_point, "contour": trace.contour}
+
+
+def run_plugin(trace_fn: Callable[..., Trace], params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
+    """One view traced (`prepare_view`, `trace_prepared`)."""
+    return trace_prepared(trace_fn, prepare_view(params, inputs, ctx), ctx)
+
+
+def trace_prepared(trace_fn: Callable[..., Trace], prepared: PreparedView, ctx: Any) -> dict[str, Any]:
+    """A prepared view traced, its failures turned into stage errors."""
+    try:
+        trace = prepared.trace(trace_fn)
+    except ReconstructionError as exc:
+        raise ReconstructionError(exc.reason, stage=ctx.stage, view=ctx.view or "") from None
+    if len(trace.front):
+        ctx.log("front", trace.front)
+    return trace_outputs(trace)
+
+
+class TracerPlugin(Tracer):
+    """A tracer plugin over a pure trace function (``trace_function``): `run` traces one view;
+    `reconcile`, with ``stereo_check``, checks the two views' ends against each other and traces
+    a view that went astray again from the other's end row (`stereo_retrace`)."""
+
+    trace_function: ClassVar[Callable[..., Trace]]
+
+    def __init__(self, params: Params | None = None) -> None:
+        super().__init__(params)
+        self._prepared: dict[str, PreparedView] = {}
+
+    def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        prepared = prepare_view(self.params, inputs, ctx)  # type: ignore[arg-type]
+        outputs = trace_prepared(type(self).trace_function, prepared, ctx)
+        if ctx.view in VIEWS and self.params.stereo_check:  # type: ignore[attr-defined]
+            self._prepared[ctx.view] = prepared  # for `reconcile`
+        return outputs
+
+    def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        prepared, self._prepared = self._prepared, {}
+        p: TracerParams = self.params  # type: ignore[assignment]
+        if not p.stereo_check or set(prepared) != set(VIEWS):
+            return outputs
+        decision, trace = check_stereo(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, type(self).trace_function, p)
+        if decision.view is not None:
+            log.info("stage '%s': the two ends' rows differ by more than %g px; %s (rows shared %.2f -> %.2f)",
+                     ctx.stage, p.stereo_row_px,
+                     f"{decision.view} traced again from the other view's end row" if trace is not None else "no new trace kept",
+                     decision.agreement_before, decision.agreement_after)
+        if trace is not None:
+            outputs = dict(outputs)
+            outputs[decision.view] = trace_outputs(trace)
+        return outputs

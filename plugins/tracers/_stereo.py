@@ -1,0 +1,156 @@
+"""The two views' traces checked against each other: the thread's other end lies on one rectified
+row in both views (the rows of rectified views are epipolar lines, Section IV-C).
+
+Traced alone, a view can go astray: from the tip onto a short clutter line beside it (a highlight
+or fat edge where the thread is faint), or past the end onto a crease. The other view usually
+does not make the same mistake, and the rows tell: the two ends lie tens or hundreds of rows
+apart, where two sound traces differ by a few (their end errors along the thread). Then each
+view is traced again from ends on the other view's end row (`ends_on_row`, `stereo_retrace`),
+and one new trace is kept: one that is longer than before (the view had taken a wrong, short
+line), else, where the two traces mostly agreed, one that is shorter (the view ran past the
+end); only if its end stays on that row (the tracer's own cuts did not move it away) and it
+shares more rows with the other view than before (`row_agreement`). The pure functions take
+numpy arrays and points (x, y) in rectified pixels.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._centerline import polyline_length
+
+
+def row_agreement(a: np.ndarray, b: np.ndarray) -> float:
+    """How well two centrelines (N, 2) of rectified views cover the same rows: the rows (rounded
+    y) either passes through, intersection over union, in [0, 1]. Two traces of one thread pass
+    through the same rows; a trace that went astray covers rows the other does not."""
+    rows_a = _rows(a)
+    rows_b = _rows(b)
+    union = np.union1d(rows_a, rows_b)
+    return float(len(np.intersect1d(rows_a, rows_b)) / len(union)) if len(union) else 0.0
+
+
+def _rows(line: np.ndarray) -> np.ndarray:
+    """The integer rows a polyline passes through (its segments filled in, however long)."""
+    y = np.asarray(line, dtype=np.float64).reshape(-1, 2)[:, 1]
+    if len(y) == 0:
+        return np.zeros(0, np.int64)
+    lo, hi = np.minimum(y[:-1], y[1:]), np.maximum(y[:-1], y[1:])
+    spans = [np.arange(np.round(a), np.round(b) + 1) for a, b in zip(lo, hi)] or [np.round(y)]
+    return np.unique(np.concatenate(spans).astype(np.int64))
+
+
+def ends_on_row(
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, row: float, x_range: tuple[float, float],
+    *, row_tolerance: int = 2, count: int = 6,
+) -> list[tuple[int, int]]:
+    """Candidate ends on a rectified ``row``: the mask pixels the front reached (finite
+    ``time``) within ``row_tolerance`` rows of it and within ``x_range`` (x0, x1), one per run
+    of such pixels along each row — the one with the strongest response, where the thread
+    crosses; of the band's rows one per crossing (a few columns apart), the nearest the row of
+    equals — the ``count`` strongest first."""
+    height, width = time.shape
+    y0, y1 = max(int(np.floor(row)) - row_tolerance, 0), min(int(np.ceil(row)) + row_tolerance + 1, height)
+    x0, x1 = max(int(np.floor(x_range[0])), 0), min(int(np.ceil(x_range[1])) + 1, width)
+    if y0 >= y1 or x0 >= x1:
+        return []
+    usable = mask[y0:y1, x0:x1] & np.isfinite(time[y0:y1, x0:x1])
+    found: list[tuple[float, int, int]] = []
+    for dy, line in enumerate(usable):
+        xs = np.flatnonzero(line)
+        if len(xs) == 0:
+            continue
+        for run in np.split(xs, np.flatnonzero(np.diff(xs) > 1) + 1):
+            values = response[y0 + dy, x0 + run]
+            best = int(run[int(np.argmax(values))])
+            found.append((float(values.max()), abs(y0 + dy - row), x0 + best, y0 + dy))
+    found.sort(key=lambda f: (-f[0], f[1]))  # the strongest first, of equals the nearest the row
+    kept: list[tuple[int, int]] = []
+    for _, _, x, y in found:
+        # one candidate per crossing: the band's rows of one crossing give pixels a few columns apart
+        if all(abs(x - kx) > 2 * row_tolerance + 2 for kx, _ in kept):
+            kept.append((x, y))
+            if len(kept) == count:
+                break
+    return kept
+
+
+@dataclass(frozen=True)
+class StereoDecision:
+    """What `stereo_retrace` decided: the view traced again (None: the views agree; "": they
+    disagree and no new trace was kept), the end it was traced from, and the two views' row
+    agreement before and after."""
+
+    view: str | None
+    end: tuple[int, int] | None = None
+    agreement_before: float = float("nan")
+    agreement_after: float = float("nan")
+
+
+def stereo_retrace(
+    centerlines: dict[str, np.ndarray],
+    tips: dict[str, np.ndarray],
+    candidates: Callable[[str, float, tuple[float, float]], list[tuple[int, int]]],
+    retrace: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None],
+    *,
+    row_px: float = 20.0,
+    past_agreement: float = 0.8,
+    accept_px: float = 8.0,
+    disparity_slack: float = 0.25,
+    disparity_margin_px: float = 20.0,
+) -> tuple[StereoDecision, Any]:
+    """Check the two views' traces against each other and trace one again where they disagree.
+
+    ``centerlines``: {"left", "right"} → (N, 2) rectified centreline, tip → end; ``tips`` the
+    two tips (x, y). When the ends' rows differ by more than ``row_px``, each view is traced
+    again from candidate ends on the other view's end row: ``candidates(view, row, (x0, x1))``
+    gives them, within the columns the tips' disparity allows there (± ``disparity_slack`` of
+    it + ``disparity_margin_px``: the disparity along a thread changes with its depth), and
+    ``retrace(view, end)`` traces the view down from one: (the new centreline, anything the
+    caller wants back), or None where that fails. A new centreline counts if its end lies
+    within ``accept_px`` rows of the target row; of a view's, the one sharing most rows with the
+    other view's (`row_agreement`). Then:
+
+    - a view whose new centreline is longer than its old one had taken a wrong, shorter line
+      (from the tip onto clutter, or stopped on a faint stretch): the longest such is kept;
+    - else a view whose new centreline is shorter ran past the end, if the two traces already
+      shared ``past_agreement`` of their rows (a trace that went astray from the tip shares
+      few): the one sharing most rows is kept.
+
+    The view traced again must share more rows with the other view than before. Returns the
+    decision and the kept trace's payload, or None (keep both).
+    """
+    lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
+    if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
+        return StereoDecision(None), None
+    disparity = float(tips["left"][0] - tips["right"][0])
+    reach = disparity_slack * abs(disparity) + disparity_margin_px
+    before = row_agreement(lines["left"], lines["right"])
+    longer, shorter = [], []
+    for view, other in (("left", "right"), ("right", "left")):
+        guide = lines[other]
+        row = float(guide[-1, 1])
+        centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
+        best: tuple[float, float, tuple[int, int], Any] | None = None
+        for end in candidates(view, row, (centre - reach, centre + reach)):
+            found = retrace(view, end)
+            if found is None:
+                continue
+            line, payload = found
+            if len(line) < 2 or abs(line[-1, 1] - row) > accept_px:
+                continue
+            score = row_agreement(line, guide)
+            if score > before and (best is None or score > best[0]):
+                best = (score, polyline_length(line), end, payload)
+        if best is not None:
+            (longer if best[1] > polyline_length(lines[view]) else shorter).append((view, *best))
+    if longer:
+        view, score, _, end, payload = max(longer, key=lambda h: h[2])
+    elif shorter and before >= past_agreement:
+        view, score, _, end, payload = max(shorter, key=lambda h: h[1])
+    else:
+        return StereoDecision("", None, before, before), None
+    return StereoDecision(view, end, before, score), payload

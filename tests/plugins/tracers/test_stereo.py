@@ -1,0 +1,169 @@
+"""The two views' traces checked against each other (`_stereo`, `TracerPlugin.reconcile`) and
+the tracers traced from a given end."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers.tracing import dense_polyline, lines_scene, ridge_response
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.plugin import StageContext
+from suturekit.plugins.tracers import FrontBack, Geodesic, trace_front_back, trace_geodesic
+from suturekit.plugins.tracers._stereo import ends_on_row, row_agreement, stereo_retrace
+
+CAPSULE = {"end_inset": 1.0}  # hand-made responses end cleanly (see test_tracers)
+TRACE_FUNCTIONS = {
+    "front-back": lambda *a, **k: trace_front_back(*a, **{**CAPSULE, **k}),
+    "geodesic": lambda *a, **k: trace_geodesic(*a, **{**CAPSULE, **k}),
+}
+PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
+
+VERTICAL = np.column_stack([np.full(41, 5.0), np.arange(10.0, 51.0)])
+
+
+def test_row_agreement_counts_the_rows_both_lines_pass_through():
+    assert row_agreement(VERTICAL, VERTICAL + [30.0, 0.0]) == 1.0
+    assert row_agreement(VERTICAL, VERTICAL + [0.0, 100.0]) == 0.0
+    half = VERTICAL[:21]  # rows 10-30 of 10-50
+    assert row_agreement(half, VERTICAL) == pytest.approx(21 / 41)
+    # a long segment counts every row it crosses, not its two end rows
+    assert row_agreement(VERTICAL[[0, -1]], VERTICAL) == 1.0
+
+
+def test_ends_on_row_gives_one_pixel_per_crossing_within_the_columns():
+    shape = (60, 120)
+    lines = [dense_polyline(np.array([[x, 5.0], [x, 55.0]])) for x in (30.0, 70.0, 100.0)]
+    response = np.max([ridge_response(shape, line, 1.2) for line in lines], axis=0)
+    mask = response > 0.2
+    time = np.zeros(shape)
+    time[:, 90:] = np.inf  # the front never got to the third line
+    found = ends_on_row(time, response, mask, 30.4, (0, 119))
+    assert sorted(x for x, _ in found) == [30, 70]
+    assert all(abs(y - 30.4) <= 2 for _, y in found)
+    assert [x for x, _ in ends_on_row(time, response, mask, 30.0, (50, 119))] == [70]
+    assert ends_on_row(time, response, mask, 30.0, (40, 60)) == []
+    assert ends_on_row(time, response, mask, 500.0, (0, 119)) == []
+
+
+def _line(x0, y0, x1, y1, n=100):
+    return np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
+
+
+def test_stereo_retrace_leaves_traces_that_end_on_one_row():
+    def fail(*_):
+        raise AssertionError("nothing to retrace")
+
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 248, 155)}
+    tips = {"left": np.array([200.0, 50.0]), "right": np.array([150.0, 50.0])}
+    decision, payload = stereo_retrace(lines, tips, fail, fail, row_px=20)
+    assert decision.view is None and payload is None
+
+
+TIPS = {"left": np.array([200.0, 50.0]), "right": np.array([150.0, 50.0])}  # disparity 50 px
+
+
+def _from_tip(view, end):
+    """A retrace as a straight line from the view's tip to the end, the end as payload."""
+    return _line(*TIPS[view], *end), (view, end)
+
+
+def test_stereo_retrace_lengthens_a_view_that_took_a_short_wrong_line():
+    # the right view took a 12 px stub off the tip; the left one went down 100 rows
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 141, 42, n=10)}
+    asked = {}
+
+    def candidates(view, row, x_range):
+        asked[view] = (row, x_range)
+        # on the stub's end row the left view's thread is near its tip
+        return [(220, 150), (250, 151)] if view == "right" else [(193, 43)]
+
+    decision, payload = stereo_retrace(lines, TIPS, candidates, _from_tip, row_px=20, disparity_slack=0.25,
+                                       disparity_margin_px=20)
+    # each view searched the other's end row, where the tips' disparity puts it (± 32.5 px)
+    assert asked["right"][0] == 150.0 and asked["right"][1] == pytest.approx((250 - 32.5, 250 + 32.5))
+    assert asked["left"][0] == 42.0 and asked["left"][1] == pytest.approx((191 - 32.5, 191 + 32.5))
+    # the right view's new trace is the longer one: kept (the left one's would be shorter)
+    assert decision.view == "right" and payload[0] == "right" and decision.end == payload[1]
+    assert decision.agreement_after > decision.agreement_before
+
+
+def test_stereo_retrace_shortens_a_view_that_ran_past_the_end():
+    # the left view ran on past the end (row 150) to row 172; the right one stopped at 150
+    lines = {"left": np.vstack([_line(200, 50, 300, 150), _line(300, 150, 322, 172)[1:]]), "right": _line(150, 50, 250, 150)}
+    ends = {"left": [(300, 150)], "right": []}  # nothing on row 172 in the right view
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=20, past_agreement=0.8)
+    assert decision.view == "left" and payload == ("left", (300, 150))
+    assert decision.agreement_before >= 0.8 and decision.agreement_after == 1.0
+    # where the traces shared few rows the view went astray rather than past the end: no cut
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=20, past_agreement=0.9)
+    assert decision.view == "" and payload is None
+
+
+def test_stereo_retrace_keeps_the_old_traces_when_no_new_one_ends_on_the_row():
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 141, 42, n=10)}
+    # the tracer's own cuts stopped the new trace 30 rows short of the end row
+    decision, payload = stereo_retrace(lines, TIPS, lambda *a: [(250, 150)], lambda v, e: (_line(150, 50, 220, 120), e))
+    assert decision.view == "" and decision.end is None and payload is None
+    # and no candidate at all
+    decision, payload = stereo_retrace(lines, TIPS, lambda *a: [], lambda v, e: None)
+    assert decision.view == "" and payload is None
+
+
+@pytest.mark.parametrize("name", TRACE_FUNCTIONS)
+def test_a_given_end_is_traced_down_from(name):
+    thread = dense_polyline(np.array([[10.0, 30.0], [110.0, 30.0]]))
+    time, response, mask = lines_scene((60, 120), [thread])
+    trace = TRACE_FUNCTIONS[name](time, response, mask, thread[0], end=(60.0, 30.0))
+    assert abs(trace.end[0] - 60.0) < 3.0 and abs(trace.end[1] - 30.0) < 1.0
+    assert np.allclose(trace.centerline[0], thread[0], atol=1.5)
+    unreached = time.copy()
+    unreached[:, 100:] = np.inf
+    with pytest.raises(ReconstructionError, match="did not reach the given end"):
+        TRACE_FUNCTIONS[name](unreached, response, mask, thread[0], end=(105.0, 30.0))
+    with pytest.raises(ReconstructionError, match="bad end"):
+        TRACE_FUNCTIONS[name](time, response, mask, thread[0], end=(500.0, 30.0))
+
+
+def _views(disparity=40.0):
+    """Both views of one diagonal thread (the right one shifted left by ``disparity``), their
+    tracer inputs."""
+    left = dense_polyline(np.array([[60.0, 10.0], [150.0, 100.0]]))
+    inputs = {}
+    for view, line in (("left", left), ("right", left - [disparity, 0.0])):
+        time, response, mask = lines_scene((120, 180), [line])
+        inputs[view] = {"time": time, "response": response, "mask": mask, "tip": line[0].copy()}
+    return left, inputs
+
+
+@pytest.mark.parametrize("name", PLUGINS)
+def test_reconcile_traces_a_view_that_went_astray_again(name):
+    _, inputs = _views()
+    plugin = PLUGINS[name](PLUGINS[name].Params(**CAPSULE))
+    outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
+               for v in ("left", "right")}
+    sound = {v: dict(o) for v, o in outputs.items()}
+    # as if the right view had taken a stub off the tip: 12 px the wrong way
+    stub = inputs["right"]["tip"] + np.column_stack([np.linspace(0, -8, 12), np.linspace(0, 9, 12)])
+    outputs["right"] = {**outputs["right"], "centerline": stub, "end": stub[-1]}
+    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0))
+    mended = plugin.reconcile(outputs, ctx)
+    assert mended["left"] is outputs["left"]
+    assert np.hypot(*(mended["right"]["end"] - sound["right"]["end"])) < 2.0
+    assert abs(mended["right"]["end"][1] - mended["left"]["end"][1]) < 2.0
+    # the views were forgotten: a second reconcile (a new pair without run) changes nothing
+    assert plugin.reconcile(outputs, ctx) is outputs
+
+
+@pytest.mark.parametrize("cls", [FrontBack, Geodesic])
+def test_reconcile_is_off_with_stereo_check_false_and_keeps_agreeing_views(cls):
+    _, inputs = _views()
+    for check in (True, False):
+        plugin = cls(cls.Params(**CAPSULE, stereo_check=check))
+        outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
+                   for v in ("left", "right")}
+        ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0))
+        if check:
+            assert plugin.reconcile(outputs, ctx) is outputs  # the two ends share a row
+        else:
+            stub = outputs["right"]["centerline"][:12]
+            bad = {**outputs, "right": {**outputs["right"], "centerline": stub, "end": stub[-1]}}
+            assert plugin.reconcile(bad, ctx) is bad
