@@ -6,10 +6,10 @@ or fat edge where the thread is faint), or past the end onto a crease. The other
 does not make the same mistake, and the rows tell: the two ends lie tens or hundreds of rows
 apart, where two sound traces differ by a few (their end errors along the thread). Then each
 view is traced again from ends on the other view's end row (`ends_on_row`, `stereo_retrace`),
-and one new trace is kept: one that is longer than before (the view had taken a wrong, short
-line), else, where the two traces mostly agreed, one that is shorter (the view ran past the
-end); only if its end stays on that row (the tracer's own cuts did not move it away) and it
-shares more rows with the other view than before (`row_agreement`). The pure functions take
+and one new trace may be kept: one that shares the most rows with the other view
+(`row_agreement`), no fewer than before, and ends on that row (the tracer's own cuts did not
+move it away) — preferably one longer than before (the view had taken a wrong, short line),
+else, where the two traces mostly agreed, a shorter one (the view ran past the end). The pure functions take
 numpy arrays and points (x, y) in rectified pixels.
 """
 from __future__ import annotations
@@ -98,6 +98,7 @@ def stereo_retrace(
     *,
     row_px: float = 20.0,
     past_agreement: float = 0.8,
+    agreement_tie: float = 0.02,
     accept_px: float = 8.0,
     disparity_slack: float = 0.25,
     disparity_margin_px: float = 20.0,
@@ -111,17 +112,19 @@ def stereo_retrace(
     it + ``disparity_margin_px``: the disparity along a thread changes with its depth), and
     ``retrace(view, end)`` traces the view down from one: (the new centreline, anything the
     caller wants back), or None where that fails. A new centreline counts if its end lies
-    within ``accept_px`` rows of the target row; of a view's, the one sharing most rows with the
-    other view's (`row_agreement`). Then:
+    within ``accept_px`` rows of the target row and
 
-    - a view whose new centreline is longer than its old one had taken a wrong, shorter line
-      (from the tip onto clutter, or stopped on a faint stretch): the longest such is kept;
-    - else a view whose new centreline is shorter ran past the end, if the two traces already
-      shared ``past_agreement`` of their rows (a trace that went astray from the tip shares
-      few): the one sharing most rows is kept.
+    - it is longer than the view's old one (the view had taken a wrong, shorter line: from the
+      tip onto clutter, or it stopped on a faint stretch) and shares no fewer rows with the other
+      view's (`row_agreement`) than before (two traces can cover the same rows, one running past
+      the end and back up), or
+    - it is shorter (the view ran past the end), shares more rows than before, and the two
+      traces already shared ``past_agreement`` of their rows (one that went astray from the tip
+      shares few).
 
-    The view traced again must share more rows with the other view than before. Returns the
-    decision and the kept trace's payload, or None (keep both).
+    Of those sharing the most rows (within ``agreement_tie``), one that lengthens its view is
+    kept, the longest; else the one sharing most. Returns the decision and the kept trace's
+    payload, or None (keep both).
     """
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
     if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
@@ -129,12 +132,12 @@ def stereo_retrace(
     disparity = float(tips["left"][0] - tips["right"][0])
     reach = disparity_slack * abs(disparity) + disparity_margin_px
     before = row_agreement(lines["left"], lines["right"])
-    longer, shorter = [], []
+    options = []  # (view, row agreement, length, grows, end, payload)
     for view, other in (("left", "right"), ("right", "left")):
         guide = lines[other]
         row = float(guide[-1, 1])
         centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
-        best: tuple[float, float, tuple[int, int], Any] | None = None
+        old_length = polyline_length(lines[view])
         for end in candidates(view, row, (centre - reach, centre + reach)):
             found = retrace(view, end)
             if found is None:
@@ -142,15 +145,18 @@ def stereo_retrace(
             line, payload = found
             if len(line) < 2 or abs(line[-1, 1] - row) > accept_px:
                 continue
-            score = row_agreement(line, guide)
-            if score > before and (best is None or score > best[0]):
-                best = (score, polyline_length(line), end, payload)
-        if best is not None:
-            (longer if best[1] > polyline_length(lines[view]) else shorter).append((view, *best))
-    if longer:
-        view, score, _, end, payload = max(longer, key=lambda h: h[2])
-    elif shorter and before >= past_agreement:
-        view, score, _, end, payload = max(shorter, key=lambda h: h[1])
-    else:
+            score, length = row_agreement(line, guide), polyline_length(line)
+            grows = length > old_length
+            # a longer trace may share as many rows as before (two traces can cover the same
+            # rows, one running past the end and back up); a shorter one must share more, and
+            # only where the traces mostly agreed (it ran past the end, not astray)
+            shares_enough = score >= before if grows else score > before >= past_agreement
+            if shares_enough:
+                options.append((view, score, length, grows, end, payload))
+    if not options:
         return StereoDecision("", None, before, before), None
+    top = max(o[1] for o in options)
+    near = [o for o in options if o[1] >= top - agreement_tie]
+    # of the traces sharing (nearly) the most rows: one that lengthens a view, the longest
+    view, score, _, _, end, payload = max(near, key=lambda o: (o[3], o[2] if o[3] else o[1]))
     return StereoDecision(view, end, before, score), payload

@@ -2,6 +2,8 @@
 the tracers traced from a given end."""
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from helpers.tracing import dense_polyline, lines_scene, ridge_response
@@ -96,6 +98,39 @@ def test_stereo_retrace_shortens_a_view_that_ran_past_the_end():
     # where the traces shared few rows the view went astray rather than past the end: no cut
     decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=20, past_agreement=0.9)
     assert decision.view == "" and payload is None
+
+
+def _path(*vertices):
+    return np.vstack([_line(*a, *b)[(1 if i else 0):] for i, (a, b) in enumerate(pairwise(vertices))])
+
+
+def test_stereo_retrace_lengthens_a_view_though_the_two_shared_every_row():
+    # the thread goes down to row 150 and back up to row 120; the right view stopped at the
+    # bottom: both cover rows 50-150, but the ends lie 30 rows apart
+    lines = {"left": _path((200, 50), (300, 150), (330, 120)), "right": _path((150, 50), (250, 150))}
+    ends = {"right": [(280, 120)], "left": [(300, 150)]}
+
+    def retrace(view, end):
+        line = _path((150, 50), (250, 150), end) if view == "right" else _path((200, 50), end)
+        return line, (view, end)
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20)
+    assert decision.agreement_before == 1.0 and decision.view == "right" and payload == ("right", (280, 120))
+
+
+def test_stereo_retrace_prefers_the_new_trace_sharing_most_rows():
+    # the right view ran past the end (row 150) to row 172; traced again from row 150 it either
+    # stops there (sharing every row with the left view) or runs on and comes back (longer,
+    # sharing no more rows than before): the one sharing most wins, though shorter
+    lines = {"left": _line(200, 50, 300, 150), "right": _path((150, 50), (250, 150), (272, 172))}
+    ends = {"right": [(290, 150), (250, 150)], "left": []}
+
+    def retrace(view, end):
+        line = _path((150, 50), (250, 150), (272, 172), end) if end == (290, 150) else _path((150, 50), end)
+        return line, end
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20)
+    assert decision.view == "right" and payload == (250, 150) and decision.agreement_after == 1.0
 
 
 def test_stereo_retrace_keeps_the_old_traces_when_no_new_one_ends_on_the_row():
