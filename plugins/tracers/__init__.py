@@ -9,8 +9,12 @@
 Both weigh several candidate ends by how far their way down carries the thread
 (`longest_thread`), and end with the same sub-pixel centreline, cut where the thread stops
 (`refine_centerline`, `thread_extent`, `first_corner`, `junction_corner`, `locate_end`); the ways
-down are cleared of detours into blobs beside the thread (`cut_detours`). The pure functions work on
-numpy arrays without the framework; points are (x, y) pixels.
+down are cleared of detours into blobs beside the thread (`cut_detours`). Once both views are
+traced, the plugins check the two traces against each other (`stereo_check`): the other end lies
+on one rectified row in both views, and a view whose end is far off the other's end row is traced
+again from candidate ends on that row (`stereo_retrace`; `trace_front_back(..., end=...)` and
+`trace_geodesic(..., end=...)` trace from a given end). The pure functions work on numpy arrays
+without the framework; points are (x, y) pixels.
 """
 from ._centerline import (
     locate_end,
