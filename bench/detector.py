@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/detector.py --data DIR [--model FILE] [--threads 1] [--repeats 20]
     .venv/bin/python bench/detector.py --generate 140 --seed 20240602 --data /tmp/heldout
+    .venv/bin/python bench/detector.py --data DIR --proposal-recall [--model FILE]
 
 ``--generate N`` first renders N scenes (all scenarios in turn) into DIR with the given generator
 seed (the shipped model's held-out set is seed 20240602, 140 scenes, 20 per scenario; it trained
@@ -11,6 +12,11 @@ the stereo reconciliation) per scenario, then the time per image of onnxruntime 
 LSTM) and of the whole ``detect`` on a rectified 1280x720 view (crop to the valid pixels, resize,
 standardise, run, decode, NMS and, unless ``--no-refine``, the refiner's two looks at each
 candidate).
+
+``--proposal-recall`` measures the LSTM alone as the refiner's proposer: per scenario, in how many
+views the tip (IoU >= 0.5 of the 32 px boxes) is among the candidates the refiner would be given
+(decoding down to ``proposal_threshold``, NMS, at most ``proposals``; each view on its own, no
+stereo step), and the median distance of the nearest proposal.
 """
 from __future__ import annotations
 
@@ -46,6 +52,32 @@ def timing(detector: LSTMDetector, image: np.ndarray, ctx: StageContext | None, 
 
 
 
+def proposal_recall(data: str | Path, detector: LSTMDetector) -> dict[str, dict[str, float]]:
+    """Per scenario (and overall): views, views with the tip among the proposals, the median
+    distance (original pixels) from the tip to its nearest proposal. ``detector`` must run
+    without the refiner, its threshold and candidate limit set to the proposal settings."""
+    from suturekit.framework.detection import match_tips
+    from suturekit.framework.io import read_json
+
+    found: dict[str, list[tuple[bool, float]]] = {}
+    for scene in sorted(p for p in Path(data).iterdir() if (p / "truth.json").is_file()):
+        truth = read_json(scene / "truth.json", "truth.json")
+        rect = Rectification.from_calibration(load_calibration(scene / "stereo.yml"))
+        for view in ("left", "right"):
+            original = load_image(scene / f"{view}.png", view)
+            image = rect.rectify_image(original, view)
+            ctx = StageContext(stage="detect", view=view, rng=np.random.default_rng(0), rectification=rect, image_shape=image.shape[:2])
+            cand = np.asarray(detector.detect(image, ctx), np.float64).reshape(-1, 3)
+            tip = np.asarray(truth[view]["tip_px"], np.float64).reshape(1, 2)
+            points = rect.to_original(cand[:, :2], view) if len(cand) else np.zeros((0, 2))
+            hit = bool(match_tips(points, tip, (original.shape[1], original.shape[0])))
+            nearest = float(np.hypot(*(points - tip).T).min()) if len(points) else float("inf")
+            found.setdefault(truth.get("scenario", "unknown"), []).append((hit, nearest))
+    found["overall"] = [v for name in sorted(found) for v in found[name]]
+    return {name: {"views": len(v), "found": sum(h for h, _ in v), "median_nearest_px": float(np.median([d for _, d in v]))}
+            for name, v in found.items()}
+
+
 def _params(parser: argparse.ArgumentParser, pairs: list[str]) -> dict:
     try:
         return parse_assignments(pairs, "--param")
@@ -63,6 +95,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--no-refine", action="store_true", help="the LSTM's candidates as they are (no refiner)")
     parser.add_argument("--no-crop", action="store_true", help="look at the whole rectified frame, not the box of its valid pixels")
+    parser.add_argument("--proposal-recall", action="store_true",
+                        help="only count the views whose tip is among the LSTM's proposals to the refiner (see the module's doc)")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="a detector parameter (LSTMParams), e.g. --param proposals=12 --param stereo_search=false; repeatable")
     args = parser.parse_args()
@@ -70,6 +104,16 @@ def main() -> None:
         from suturekit.framework.synth import generate_dataset
 
         generate_dataset(args.data, args.generate, args.seed, progress=True)
+    if args.proposal_recall:
+        given = LSTMDetector.Params(**_params(parser, args.param))
+        detector = LSTMDetector(LSTMDetector.Params(model=args.model, threads=args.threads, refine=False, crop_to_valid=not args.no_crop,
+                                                    threshold=given.proposal_threshold, max_candidates=given.proposals,
+                                                    nms_radius_px=given.nms_radius_px))
+        print(f"proposals of {detector.model_path}: decoded down to {given.proposal_threshold}, at most {given.proposals}, data {args.data}")
+        print(f"{'scenario':<16}{'views':>7}{'tip proposed':>14}{'median nearest px':>19}")
+        for name, s in proposal_recall(args.data, detector).items():
+            print(f"{name:<16}{s['views']:>7}{s['found']:>14}{s['median_nearest_px']:>19.2f}")
+        return
     params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop,
                                  **_params(parser, args.param))
     detector = LSTMDetector(params)
