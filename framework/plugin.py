@@ -70,10 +70,15 @@ class StageContext:
     image_shape: tuple[int, int] | None = None  # (height, width) of the rectified image
     _logger: Callable[[str, Any], None] | None = field(default=None, repr=False)
 
-    def log(self, name: str, value: Any) -> None:
-        """Log an extra intermediate under this stage (``<view>/<stage>/<name>``)."""
-        if self._logger is not None:
+    def log(self, name: str, value: Any, *, view: str | None = None) -> None:
+        """Log an extra intermediate under this stage (``<view>/<stage>/<name>``). ``view``: the
+        view a value logged from a step over both views (`Plugin.reconcile`) belongs to."""
+        if self._logger is None:
+            return
+        if view is None:
             self._logger(name, value)
+        else:
+            self._logger(name, value, view)
 
 
 class Plugin(ABC):

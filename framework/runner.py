@@ -141,11 +141,11 @@ class Runner:
                     return self._call(plugin, stage, inputs, ctx)
 
                 per_view = dict(zip(VIEWS, self._map(one_view, list(enumerate(VIEWS)))))
+                ctx = self._context(name, None, 2, rect, (height, width), extras)
+                per_view = plugin.reconcile(per_view, ctx)
                 if recording.enabled:  # logged here, on the thread that set the time
                     for view, ename, value in extras:
                         _log_extra(recording, name, view, ename, value)
-                ctx = self._context(name, None, 2, rect, (height, width), extras)
-                per_view = plugin.reconcile(per_view, ctx)
                 for view in VIEWS:
                     outputs[(name, view)] = per_view[view]
             else:
@@ -207,8 +207,8 @@ class Runner:
     def _context(self, stage: str, view: str | None, view_index: int, rect: Any, shape: tuple[int, int], extras: list) -> StageContext:
         seed = [self.pipeline.seed, zlib.crc32(stage.encode()), view_index]
 
-        def logger(name: str, value: Any) -> None:
-            extras.append((view, name, np.array(value, copy=True)))
+        def logger(name: str, value: Any, of_view: str | None = None) -> None:
+            extras.append((of_view or view, name, np.array(value, copy=True)))
 
         return StageContext(
             stage=stage, view=view, rng=np.random.default_rng(seed), rectification=rect, image_shape=shape, _logger=logger

@@ -1,5 +1,5 @@
 """The adapter both tracer plugins share: one view traced by a pure trace function
-(`trace_view`), then the two views checked against each other (`TracerPlugin.reconcile`,
+(`run_plugin`), then the two views checked against each other (`TracerPlugin.reconcile`,
 `stereo_retrace`)."""
 from __future__ import annotations
 
@@ -121,7 +121,8 @@ def trace_prepared(trace_fn: Callable[..., Trace], prepared: PreparedView, ctx: 
 class TracerPlugin(Tracer):
     """A tracer plugin over a pure trace function (``trace_function``): `run` traces one view;
     `reconcile`, with ``stereo_check``, checks the two views' ends against each other and traces
-    a view that went astray again from the other's end row (`stereo_retrace`)."""
+    a view that went astray again from the other's end row (`check_stereo`); the centreline it
+    replaced is logged as that view's ``astray_centerline``."""
 
     trace_function: ClassVar[Callable[..., Trace]]
 
@@ -148,6 +149,7 @@ class TracerPlugin(Tracer):
                      f"{decision.view} traced again from the other view's end row" if trace is not None else "no new trace kept",
                      decision.agreement_before, decision.agreement_after)
         if trace is not None:
+            ctx.log("astray_centerline", outputs[decision.view]["centerline"], view=decision.view)  # what was replaced
             outputs = dict(outputs)
             outputs[decision.view] = trace_outputs(trace)
         return outputs

@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 from helpers.scenes import write_pair
-
 from suturekit.framework.cli import main
 
 CONTRACT_KEYS = {"schema", "pipeline", "stages", "length_mm", "points_mm", "left", "right", "timings_s"}
@@ -55,7 +54,7 @@ def test_recording_holds_every_output_and_round_trips(run_dir):
     expected = {
         "/left/image", "/right/image", "/left/enhance/response", "/left/enhance/mask", "/left/arrival/time",
         "/right/arrival/time", "/left/detect/tip", "/left/detect/candidates", "/left/trace/centerline",
-        "/right/trace/end", "/left/trace/debug_line", "/left/match/keypoints", "/right/match/keypoints",
+        "/right/trace/end", "/left/trace/debug_line", "/right/trace/paired_end", "/left/match/keypoints", "/right/match/keypoints",
         "/world/thread", "/world/keypoints", "/world/cameras/left", "/world/cameras/right",
     }
     assert expected <= set(paths), sorted(expected - set(paths))

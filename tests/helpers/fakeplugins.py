@@ -76,6 +76,11 @@ class StraightTracer(Tracer):
         ctx.log("debug_line", line)
         return {"centerline": line, "end": line[-1].copy(), "turning_point": line[-5].copy(), "contour": line.round()}
 
+    def reconcile(self, outputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
+        # a step over both views logs a value for one of them
+        ctx.log("paired_end", outputs["left"]["end"], view="right")
+        return outputs
+
 
 class SameIndex(Matcher):
     """Pairs sample i of the left centreline with sample i of the right one."""

@@ -179,9 +179,13 @@ def test_reconcile_traces_a_view_that_went_astray_again(name):
     # as if the right view had taken a stub off the tip: 12 px the wrong way
     stub = inputs["right"]["tip"] + np.column_stack([np.linspace(0, -8, 12), np.linspace(0, 9, 12)])
     outputs["right"] = {**outputs["right"], "centerline": stub, "end": stub[-1]}
-    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0))
+    logged = []
+    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0), _logger=lambda *a: logged.append(a))
     mended = plugin.reconcile(outputs, ctx)
     assert mended["left"] is outputs["left"]
+    # what was replaced is logged under the view it belonged to
+    assert [(name, view) for name, _, view in logged] == [("astray_centerline", "right")]
+    assert np.array_equal(logged[0][1], stub)
     assert np.hypot(*(mended["right"]["end"] - sound["right"]["end"])) < 2.0
     assert abs(mended["right"]["end"][1] - mended["left"]["end"][1]) < 2.0
     # the views were forgotten: a second reconcile (a new pair without run) changes nothing
