@@ -98,7 +98,7 @@ def stereo_retrace(
     *,
     row_px: float = 20.0,
     past_agreement: float = 0.8,
-    agreement_tie: float = 0.02,
+    agreement_tie: float = 0.005,
     accept_px: float = 8.0,
     disparity_slack: float = 0.25,
     disparity_margin_px: float = 20.0,
