@@ -1,6 +1,6 @@
 """The adapter both tracer plugins share: one view traced by a pure trace function
-(`run_plugin`), then the two views checked against each other (`TracerPlugin.reconcile`,
-`stereo_retrace`)."""
+(`prepare_view`, `trace_prepared`), then the two views checked against each other
+(`TracerPlugin.reconcile`, `check_stereo`)."""
 from __future__ import annotations
 
 import logging
@@ -100,11 +100,6 @@ def check_stereo(
 def trace_outputs(trace: Trace) -> dict[str, Any]:
     """A trace as the tracer kind's outputs."""
     return {"centerline": trace.centerline, "end": trace.end, "turning_point": trace.turning_point, "contour": trace.contour}
-
-
-def run_plugin(trace_fn: Callable[..., Trace], params: TracerParams, inputs: dict[str, Any], ctx: Any) -> dict[str, Any]:
-    """One view traced (`prepare_view`, `trace_prepared`)."""
-    return trace_prepared(trace_fn, prepare_view(params, inputs, ctx), ctx)
 
 
 def trace_prepared(trace_fn: Callable[..., Trace], prepared: PreparedView, ctx: Any) -> dict[str, Any]:
