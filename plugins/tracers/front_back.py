@@ -111,9 +111,12 @@ def trace_front_back(
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
     step = p.step_px if p.step_px is not None else walk_step(thread)
+
+    def way_down(e: tuple[int, int]) -> np.ndarray:
+        return straighten(back_propagation(time, e, step=step), thread, p)
+
     if end is not None:
-        contour = straighten(back_propagation(time, given_end(time, end), step=step), thread, p)
-        return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
+        return finish(way_down(given_end(time, end)), response, mask, p, tip=tip, region=thread.pixels)
     # several lines may leave the tip (a distractor, a crease, the thread's own shadow): walk
     # each and keep the walk that goes farthest along a line before it turns
     walks = [
@@ -140,9 +143,6 @@ def trace_front_back(
     far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level)) if p.extend or p.candidates else None
     if p.extend:
         end = _extend_along_thread(time, far, end, step)
-    def way_down(e: tuple[int, int]) -> np.ndarray:
-        return straighten(back_propagation(time, e, step=step), thread, p)
-
     contour = way_down(end)
     if p.candidates > 0:
         # p_turn, the paper's own end estimate, needs a small lead; the others, anywhere on the

@@ -126,16 +126,16 @@ def trace_geodesic(
     p = params if params is not None else GeodesicParams(**options)
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
+
+    def way_down(e: tuple[int, int]) -> np.ndarray:
+        return straighten(descent_path(time, e), thread, p)
+
     if end is not None:
-        contour = straighten(descent_path(time, given_end(time, end)), thread, p)
-        return finish(contour, response, mask, p, tip=tip, region=thread.pixels)
+        return finish(way_down(given_end(time, end)), response, mask, p, tip=tip, region=thread.pixels)
     threadlike = threadlike_pixels(time, response, mask, thread, p)
     end = thread_end(time, response, mask, thread, p, threadlike)
     if end is None:
         raise ReconstructionError("the front reached no thread pixel but across background: the path would leave the thread")
-    def way_down(e: tuple[int, int]) -> np.ndarray:
-        return straighten(descent_path(time, e), thread, p)
-
     contour = way_down(end)
     if p.candidates > 0:
         peaks = arrival_peaks(time, threadlike, p.peak_radius_px, p.candidates)
