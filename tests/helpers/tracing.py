@@ -5,6 +5,17 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
+from suturekit.plugins.tracers import FrontBack, Geodesic, trace_front_back, trace_geodesic
+
+# The hand-made responses fall with the distance to the centreline, round its end as across it,
+# so the end lies one half-width inside the response's half-level contour (end_inset = 1); the
+# default inset is calibrated on rendered scenes, whose entry hole darkens past the end.
+CAPSULE = {"end_inset": 1.0}
+TRACE_FUNCTIONS = {
+    "front-back": lambda *a, **k: trace_front_back(*a, **{**CAPSULE, **k}),
+    "geodesic": lambda *a, **k: trace_geodesic(*a, **{**CAPSULE, **k}),
+}
+PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
 
 
 def dense_polyline(vertices: np.ndarray, step: float = 0.1) -> np.ndarray:

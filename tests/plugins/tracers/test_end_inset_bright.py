@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.tracing import dense_polyline, grid_arrival, ridge_cost, ridge_response
+from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response
 from suturekit.framework.plugin import StageContext
-from suturekit.plugins.tracers import FrontBack, Geodesic
 
-PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
 SHAPE = (60, 140)
 
 

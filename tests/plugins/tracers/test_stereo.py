@@ -6,18 +6,18 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-from helpers.tracing import dense_polyline, lines_scene, ridge_response
+from helpers.tracing import (
+    CAPSULE,
+    PLUGINS,
+    TRACE_FUNCTIONS,
+    dense_polyline,
+    lines_scene,
+    ridge_response,
+)
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import StageContext
-from suturekit.plugins.tracers import FrontBack, Geodesic, trace_front_back, trace_geodesic
+from suturekit.plugins.tracers import FrontBack, Geodesic
 from suturekit.plugins.tracers._stereo import ends_on_row, row_agreement, stereo_retrace
-
-CAPSULE = {"end_inset": 1.0}  # hand-made responses end cleanly (see test_tracers)
-TRACE_FUNCTIONS = {
-    "front-back": lambda *a, **k: trace_front_back(*a, **{**CAPSULE, **k}),
-    "geodesic": lambda *a, **k: trace_geodesic(*a, **{**CAPSULE, **k}),
-}
-PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
 
 VERTICAL = np.column_stack([np.full(41, 5.0), np.arange(10.0, 51.0)])
 

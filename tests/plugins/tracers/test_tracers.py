@@ -6,6 +6,9 @@ import numpy as np
 import pydantic
 import pytest
 from helpers.tracing import (
+    CAPSULE,
+    PLUGINS,
+    TRACE_FUNCTIONS,
     dense_polyline,
     distance_to_polyline,
     grid_arrival,
@@ -22,21 +25,9 @@ from suturekit.plugins.tracers import (
     FrontBackParams,
     Geodesic,
     polyline_length,
-    trace_front_back,
-    trace_geodesic,
 )
 from suturekit.plugins.tracers import front_back as front_back_module
 from suturekit.plugins.tracers import geodesic as geodesic_module
-
-# The hand-made responses fall with the distance to the centreline, round its end as across it,
-# so the end lies one half-width inside the response's half-level contour (end_inset = 1); the
-# default inset is calibrated on rendered scenes, whose entry hole darkens past the end.
-CAPSULE = {"end_inset": 1.0}
-TRACE_FUNCTIONS = {
-    "front-back": lambda *a, **k: trace_front_back(*a, **{**CAPSULE, **k}),
-    "geodesic": lambda *a, **k: trace_geodesic(*a, **{**CAPSULE, **k}),
-}
-PLUGINS = {"front-back": FrontBack, "geodesic": Geodesic}
 
 
 def scene(curve: np.ndarray, shape: tuple[int, int], sigma: float = 1.2, source=None):
