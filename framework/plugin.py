@@ -217,22 +217,26 @@ class Filter(Plugin):
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         """Return (response in [0, 1], best scale) for a float32 grey image in [0, 1]."""
 
-    def enhance_thread(self, gray: np.ndarray, polarity: str, contrast: float | None) -> tuple[np.ndarray, np.ndarray]:
+    def enhance_thread(
+        self, gray: np.ndarray, polarity: str, contrast: float | None, box: tuple[int, int, int, int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """`enhance` for a thread whose contrast at the tip is known (``contrast``: its grey
         level against the background there, in the grey image's units; None when unknown). A
         filter whose sensitivity should follow the thread's own contrast overrides this; the
-        default ignores it."""
+        default ignores it. ``box`` (x0, y0, x1, y1): only the pixels inside it are used (the
+        rest of a rectified view is replicated border, zeroed after), so a filter may compute
+        only those and give 0 elsewhere; the default computes the whole image."""
         return self.enhance(gray, polarity)
 
     def enhance_local(
-        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None, box: tuple[int, int, int, int] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """The response with a polarity per pixel (``dark``: HxW bool, True where the thread would
-        be dark; ``contrast`` as for `enhance_thread`). This default runs `enhance_thread` for
-        each polarity and keeps, at each pixel, the one asked for; the Hessian filters override
-        it to do both in one pass."""
-        response_dark, scale_dark = self.enhance_thread(gray, "dark", contrast)
-        response_bright, scale_bright = self.enhance_thread(gray, "bright", contrast)
+        be dark; ``contrast`` and ``box`` as for `enhance_thread`). This default runs
+        `enhance_thread` for each polarity and keeps, at each pixel, the one asked for; the
+        Hessian filters override it to do both in one pass."""
+        response_dark, scale_dark = self.enhance_thread(gray, "dark", contrast, box)
+        response_bright, scale_bright = self.enhance_thread(gray, "bright", contrast, box)
         return np.where(dark, response_dark, response_bright), np.where(dark, scale_dark, scale_bright)
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
@@ -250,18 +254,25 @@ class Filter(Plugin):
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
         dark = local_polarity(gray, tip, at_tip, level=level) if polarity == "local" and tip is not None else None
         contrast = tip_contrast(gray, tip, at_tip, level) if tip is not None else None
-        if dark is not None:
-            ctx.log("dark", dark)
-            response, scale = self.enhance_local(gray, dark, contrast)
-        else:
-            response, scale = self.enhance_thread(gray, at_tip, contrast)
+        # On a rectified view only the pixels that show the original image count (no thread in
+        # the replicated border's streaks): the filter may compute just their box.
         rect = getattr(ctx, "rectification", None)
+        valid, box = None, None
         if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):
             valid = rect.valid_mask(ctx.view)
-            if valid.shape == response.shape:  # no thread in the replicated border's streaks
-                response = np.where(valid, response, np.float32(0.0))
+            if valid.shape == gray.shape:
+                box = rect.valid_box(ctx.view) if hasattr(rect, "valid_box") else None
+            else:
+                valid = None
+        if dark is not None:
+            ctx.log("dark", dark)
+            response, scale = self.enhance_local(gray, dark, contrast, box)
+        else:
+            response, scale = self.enhance_thread(gray, at_tip, contrast, box)
+        if valid is not None:
+            response = np.where(valid, response, np.float32(0.0))
         mask = response > p.threshold  # type: ignore[attr-defined]
-        pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w)  # type: ignore[attr-defined]
+        pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w, box=box)  # type: ignore[attr-defined]
         return {"response": response, "mask": mask, "scale": scale, "potential": pot}
 
 

@@ -43,11 +43,15 @@ def potential_image(
     s: float = DEFAULT_S,
     xi: float = DEFAULT_XI,
     w: float = DEFAULT_W,
+    box: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """The potential P̃ (eq. 9-10) of a response map T, float64 HxW, finite and > 0.
 
     ``response`` is clipped to [0, 1] (NaN counts as 0). ``s`` > 0 is the gain, ``xi`` > 0 the
-    offset ξ and ``w`` ≥ 0 the constant cost of eq. 9.
+    offset ξ and ``w`` ≥ 0 the constant cost of eq. 9. ``box`` (x0, y0, x1, y1), x1 and y1
+    exclusive: the response outside it counts as 0 (a filter that computed the box only), so
+    only the box is computed and the rest takes the potential of T = 0 (the ridge form; the
+    boundary form, whose gradient reaches across the box's edge, computes the whole image).
     """
     if form not in FORMS:
         raise ValueError(f"form must be one of {FORMS}, got {form!r}")
@@ -57,24 +61,57 @@ def potential_image(
         raise ValueError(f"xi must be > 0, got {xi}")
     if not w >= 0:
         raise ValueError(f"w must be >= 0, got {w}")
-    t = np.asarray(response, dtype=np.float64)
+    t = np.asarray(response)
     if t.ndim != 2:
         raise ValueError(f"expected an HxW response, got shape {t.shape}")
-    # NaN counts as 0 (np.clip alone would keep it), ±inf clip to the ends
-    t = np.clip(np.where(np.isnan(t), 0.0, t), 0.0, 1.0)
+    if form == "boundary":
+        if box is not None:
+            t = _outside_zeroed(t, box)
+        return _cost(gradient_magnitude(_clipped(t)), s, xi, w)
+    if box is None:
+        return _cost(_clipped(t), s, xi, w)
+    x0, y0, x1, y1 = _checked_box(box, t.shape)
+    out = np.empty(t.shape, np.float64)
+    out.fill(_cost(np.zeros((1, 1)), s, xi, w)[0, 0])
+    out[y0:y1, x0:x1] = _cost(_clipped(t[y0:y1, x0:x1]), s, xi, w)
+    return out
 
-    if form == "ridge":
-        feature = t
-    else:
-        feature = gradient_magnitude(t)
+
+def _clipped(response: np.ndarray) -> np.ndarray:
+    """A float64 copy of ``response`` clipped to [0, 1], NaN as 0 (fmax drops NaN, ±inf clip to
+    the ends)."""
+    t = np.array(response, dtype=np.float64)
+    np.fmax(t, 0.0, out=t)
+    np.fmin(t, 1.0, out=t)
+    return t
+
+
+def _cost(feature: np.ndarray, s: float, xi: float, w: float) -> np.ndarray:
+    """(s·feature + ξ)^-4 + w (eq. 9-10), in place on ``feature`` (float64)."""
     # base^-4 as 1 / (base²)², in place: several times faster than a float power
-    base = feature * s
+    base = feature
+    base *= s
     base += xi
     np.multiply(base, base, out=base)
     np.multiply(base, base, out=base)
     np.reciprocal(base, out=base)
     base += w
     return base
+
+
+def _checked_box(box: tuple[int, int, int, int], shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = (int(v) for v in box)
+    height, width = shape
+    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+        raise ValueError(f"box {box} is empty or not inside the {width}x{height} image")
+    return x0, y0, x1, y1
+
+
+def _outside_zeroed(response: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    x0, y0, x1, y1 = _checked_box(box, response.shape)
+    out = np.zeros(response.shape, np.float64)
+    out[y0:y1, x0:x1] = response[y0:y1, x0:x1]
+    return out
 
 
 def gradient_magnitude(field: np.ndarray) -> np.ndarray:

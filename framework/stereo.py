@@ -207,6 +207,22 @@ class Rectification:
             self._valid[key] = valid
         return valid
 
+    def valid_box(self, view: str, margin: int = 2) -> tuple[int, int, int, int]:
+        """The box (x0, y0, x1, y1), ``x1``/``y1`` exclusive, around `valid_mask` (the whole
+        image when no pixel is valid). Cached."""
+        key = ("box", view, int(margin))
+        with self._lock:
+            cached = self._valid.get(key)
+        if cached is not None:
+            return cached
+        valid = self.valid_mask(view, margin)
+        rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+        w, h = self.size
+        box = (0, 0, w, h) if len(rows) == 0 else (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+        with self._lock:
+            self._valid[key] = box
+        return box
+
     def rectify_image(self, image: np.ndarray, view: str) -> np.ndarray:
         """The rectified image of ``view`` (bilinear; the border replicated, never black)."""
         h, w = image.shape[:2]

@@ -14,6 +14,15 @@ See `gaussian_kernels` for how the taps are sampled.
 
 Borders are mirrored (``cv2.BORDER_REFLECT``, ``dcba|abcd``), like scikit-image's default
 ``mode="reflect"``.
+
+A box. Where only part of the image matters (a rectified view shows the original image in 60-75 %
+of its frame, the rest being replicated border that the filter plugins zero anyway),
+`multiscale_max` filters a window around the box only (`filter_window`): the box grown by the
+largest scale's support (`support_radius`), its columns aligned to `SIMD_COLUMNS`. Inside the box
+the result is then bit for bit the full image's: every entry at a pixel depends only on the
+pixels within the support, and OpenCV's row filters treat a column alike when the window's rows
+keep the image's alignment (a row's last few columns, past the last full SIMD register, are
+computed by scalar code that rounds differently).
 """
 
 from __future__ import annotations
@@ -29,6 +38,9 @@ from suturekit.framework.plugin import FilterParams
 
 POLARITIES = ("dark", "bright")
 STRIP_ROWS = 64  # rows per strip of per-pixel arithmetic: 64 x 1920 float32 = 0.5 MB
+SIMD_COLUMNS = 32  # a filter window's columns start and span multiples of this (two AVX-512 registers)
+
+Box = tuple[int, int, int, int]  # (x0, y0, x1, y1), x1 and y1 exclusive
 
 
 class HessianFilterParams(FilterParams):
@@ -139,6 +151,28 @@ def eigen_terms(
     return mean, radius
 
 
+def support_radius(sigma: float) -> int:
+    """Half-width of the input that `hessian` reads for one pixel at scale ``sigma``: the
+    kernel's radius, plus the finite differences' 2 from `DIFFERENCES_FROM_SIGMA` up."""
+    return kernel_radius(sigma) + (2 if sigma >= DIFFERENCES_FROM_SIGMA else 0)
+
+
+def filter_window(box: Box, shape: tuple[int, int], sigmas: Iterable[float]) -> Box:
+    """The window (x0, y0, x1, y1) of an image of ``shape`` (H, W) that `multiscale_max` filters
+    for ``box``: the box grown by the largest `support_radius`, clipped to the image, its first
+    column and its width multiples of `SIMD_COLUMNS` (unless it reaches the image's right edge,
+    which keeps the image's own alignment), so that inside the box the result is the whole
+    image's, bit for bit (see the module docstring)."""
+    height, width = shape
+    x0, y0, x1, y1 = (int(v) for v in box)
+    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+        raise ValueError(f"box {box} is empty or not inside the {width}x{height} image")
+    reach = max(support_radius(s) for s in sigmas)
+    left = max(0, x0 - reach) // SIMD_COLUMNS * SIMD_COLUMNS
+    right = left + -(-(min(width, x1 + reach) - left) // SIMD_COLUMNS) * SIMD_COLUMNS
+    return left, max(0, y0 - reach), min(width, right), min(height, y1 + reach)
+
+
 def check_sigmas(sigmas: Iterable[float]) -> tuple[float, ...]:
     """The scales as a tuple of positive floats; ValueError if empty or not all positive."""
     values = tuple(float(s) for s in sigmas)
@@ -170,7 +204,7 @@ def polarity_signs(polarity, shape: tuple[int, ...]) -> tuple[str, np.ndarray | 
     return "dark", np.where(dark, np.float32(1.0), np.float32(-1.0))
 
 
-NativeUpdate = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray], None]
+NativeUpdate = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray | None], None]
 
 
 def multiscale_max(
@@ -179,28 +213,57 @@ def multiscale_max(
     response_at_scale: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
     native_update: NativeUpdate | None = None,
     signs: np.ndarray | None = None,
+    box: Box | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 8: the per-pixel maximum over scales of ``response_at_scale(mean, radius, sigma)``,
     and the σ that gave it (0 where the response is 0 at every scale; ties go to the smaller σ).
 
-    ``gray`` is float32 HxW. With ``native_update(i_xx, i_xy, i_yy, sigma, best, best_scale)``
+    ``gray`` is float32 HxW. With ``native_update(i_xx, i_xy, i_yy, sigma, best, best_scale, signs)``
     (a fused C++ loop from ``_vesselness`` that computes the same response and updates the
     maximum in place) the per-pixel work is one pass; otherwise ``response_at_scale`` runs in
     numpy on strips of rows small enough to stay in the CPU cache. ``signs`` (float32 HxW, +1
     or -1) is a per-pixel polarity: the eigenvalues' mean is multiplied by it (the Hessian of
-    the negated image), so the response is that of the "dark" case where +1.
+    the negated image), so the response is that of the "dark" case where +1. ``box``
+    (x0, y0, x1, y1): only the pixels inside it are computed, bit for bit as without it (see
+    `filter_window`); the rest are 0.
     """
     # The Hessian ignores a constant offset: centring the image on its mean keeps float32
-    # rounding of the smoothed values from leaving a response on flat regions.
+    # rounding of the smoothed values from leaving a response on flat regions. (The whole
+    # image's mean also with a box, so that the window holds the same values.)
     gray = np.ascontiguousarray(gray, dtype=np.float32)
-    gray = gray - np.float32(gray.mean(dtype=np.float64))
+    centre = np.float32(gray.mean(dtype=np.float64))
+    if box is None:
+        return _multiscale_max(gray - centre, sigmas, response_at_scale, native_update, signs)
+    x0, y0, x1, y1 = filter_window(box, gray.shape, sigmas)
+    window = (slice(y0, y1), slice(x0, x1))
+    found = _multiscale_max(
+        gray[window] - centre, sigmas, response_at_scale, native_update,
+        None if signs is None else np.ascontiguousarray(signs[window]),
+    )
+    bx0, by0, bx1, by1 = (int(v) for v in box)
+    inside = (slice(by0, by1), slice(bx0, bx1))
+    inside_window = (slice(by0 - y0, by1 - y0), slice(bx0 - x0, bx1 - x0))
+    best, best_scale = np.zeros(gray.shape, np.float32), np.zeros(gray.shape, np.float32)
+    best[inside] = found[0][inside_window]
+    best_scale[inside] = found[1][inside_window]
+    return best, best_scale
+
+
+def _multiscale_max(
+    gray: np.ndarray,
+    sigmas: tuple[float, ...],
+    response_at_scale: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
+    native_update: NativeUpdate | None,
+    signs: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`multiscale_max` of a centred, C-contiguous float32 image, over all of it."""
     best = np.zeros(gray.shape, np.float32)
     best_scale = np.zeros(gray.shape, np.float32)
     entries = (np.empty_like(gray), np.empty_like(gray), np.empty_like(gray))
     for sigma in sigmas:
         i_xx, i_xy, i_yy = hessian(gray, sigma, out=entries)
         if native_update is not None:
-            native_update(i_xx, i_xy, i_yy, sigma, best, best_scale)
+            native_update(i_xx, i_xy, i_yy, sigma, best, best_scale, signs)
             continue
         sigma_strip = np.full((STRIP_ROWS, gray.shape[1]), sigma, np.float32)
         for top in range(0, gray.shape[0], STRIP_ROWS):

@@ -59,6 +59,7 @@ def frangi(
     polarity: str = "dark",
     return_scale: bool = False,
     native: bool = True,
+    box: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Multiscale Frangi vesselness T (eq. 5-8), float32 in [0, 1].
 
@@ -77,6 +78,9 @@ def frangi(
     native : compute the per-pixel response in the compiled ``_vesselness`` loop (one pass per
         scale); False runs the numpy formulas below, the reference it follows (same result to
         float32 rounding, several times slower).
+    box : (x0, y0, x1, y1), x1 and y1 exclusive: compute only the pixels inside it (the same
+        values as without it, bit for bit; `suturekit.plugins.filters._hessian.filter_window`),
+        0 elsewhere. None: the whole image.
     """
     sigmas = check_sigmas(sigmas)
     if not beta > 0:
@@ -120,12 +124,12 @@ def frangi(
         blobness *= mean > 0  # λ2 ≤ 0: not a thread of this polarity
         return blobness
 
-    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
+    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray, signs) -> None:
         c_eff = c / (GREY_LEVELS * sigma**gamma)
         _vesselness.frangi_update(i_xx, i_xy, i_yy, sigma, float(blob_gain), -1.0 / (c_eff * c_eff),
                                   polarity == "bright", best, best_scale, signs)
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs)
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs, box)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 
@@ -164,17 +168,19 @@ class Frangi(Filter):
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
         return self.enhance_thread(gray, polarity, None)
 
-    def enhance_thread(self, gray: np.ndarray, polarity: str, contrast: float | None) -> tuple[np.ndarray, np.ndarray]:
+    def enhance_thread(
+        self, gray: np.ndarray, polarity: str, contrast: float | None, box: tuple[int, int, int, int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
         return frangi(  # type: ignore[return-value]
             gray, p.sigmas, beta=p.beta, c=p.sensitivity(contrast), gamma=p.gamma, polarity=polarity,  # type: ignore[attr-defined]
-            return_scale=True,
+            return_scale=True, box=box,
         )
 
     def enhance_local(
-        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None, box: tuple[int, int, int, int] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        return self.enhance_thread(gray, dark, contrast)  # type: ignore[arg-type]  # one pass with per-pixel signs
+        return self.enhance_thread(gray, dark, contrast, box)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
 @hookimpl

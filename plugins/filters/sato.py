@@ -41,6 +41,7 @@ def sato(
     polarity: str = "dark",
     return_scale: bool = False,
     native: bool = True,
+    box: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Multiscale Sato tubeness, float32 in [0, 1] (1: a black bar 2σ wide on white).
 
@@ -53,6 +54,8 @@ def sato(
     return_scale : also return the σ that gave each pixel's maximum (0 where it is 0 at all scales).
     native : compute the per-pixel response in the compiled ``_vesselness`` loop; False runs the
         numpy reference below (the same result to float32 rounding, slower).
+    box : (x0, y0, x1, y1): compute only the pixels inside it (bit for bit as without it), 0
+        elsewhere; None: the whole image.
     """
     sigmas = check_sigmas(sigmas)
     gray = to_gray(image)
@@ -65,11 +68,11 @@ def sato(
         largest *= np.float32(sigma * sigma / STRONGEST_LINE)
         return largest
 
-    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray) -> None:
+    def native_update(i_xx, i_xy, i_yy, sigma: float, best: np.ndarray, best_scale: np.ndarray, signs) -> None:
         _vesselness.sato_update(i_xx, i_xy, i_yy, sigma, sigma * sigma / STRONGEST_LINE, polarity == "bright",
                                 best, best_scale, signs)
 
-    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs)
+    response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs, box)
     np.clip(response, 0.0, 1.0, out=response)
     return (response, scale) if return_scale else response
 
@@ -85,12 +88,17 @@ class Sato(Filter):
     Params = SatoParams
 
     def enhance(self, gray: np.ndarray, polarity: str) -> tuple[np.ndarray, np.ndarray]:
-        return sato(gray, self.params.sigmas, polarity=polarity, return_scale=True)  # type: ignore[return-value]
+        return self.enhance_thread(gray, polarity, None)
+
+    def enhance_thread(
+        self, gray: np.ndarray, polarity: str, contrast: float | None, box: tuple[int, int, int, int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        return sato(gray, self.params.sigmas, polarity=polarity, return_scale=True, box=box)  # type: ignore[return-value]
 
     def enhance_local(
-        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None
+        self, gray: np.ndarray, dark: np.ndarray, contrast: float | None = None, box: tuple[int, int, int, int] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        return self.enhance(gray, dark)  # type: ignore[arg-type]  # one pass with per-pixel signs
+        return self.enhance_thread(gray, dark, contrast, box)  # type: ignore[arg-type]  # one pass with per-pixel signs
 
 
 @hookimpl

@@ -102,3 +102,28 @@ def test_rejects_bad_arguments(kwargs):
 def test_rejects_a_non_2d_response():
     with pytest.raises(ValueError):
         potential_image(np.zeros((4, 4, 3)))
+
+
+@pytest.mark.parametrize("form", ["ridge", "boundary"])
+def test_a_box_gives_the_potential_of_a_response_zero_outside_it(form):
+    rng = np.random.default_rng(2)
+    response = rng.random((40, 70)).astype(np.float32)
+    response[3, 5] = np.nan
+    box = (11, 6, 52, 31)
+    outside_zeroed = np.zeros_like(response)
+    outside_zeroed[6:31, 11:52] = response[6:31, 11:52]
+    expected = potential_image(outside_zeroed, form=form, s=7.0, xi=0.2, w=0.01)
+    result = potential_image(response, form=form, s=7.0, xi=0.2, w=0.01, box=box)
+    assert result.dtype == np.float64
+    assert np.array_equal(result, expected)
+    assert not np.array_equal(result, potential_image(response, form=form, s=7.0, xi=0.2, w=0.01))
+    with pytest.raises(ValueError, match="box"):
+        potential_image(response, box=(0, 0, 71, 10))
+
+
+def test_the_input_is_never_changed():
+    response = np.linspace(-0.5, 1.5, 60).reshape(6, 10)
+    before = response.copy()
+    potential_image(response)
+    potential_image(response, box=(1, 1, 8, 5))
+    assert np.array_equal(response, before)

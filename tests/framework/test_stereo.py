@@ -191,3 +191,15 @@ def test_synthetic_scene_rigs_rectify_with_every_pixel_kept(seed):
         q = rect.to_rect(grid, view)
         assert np.all((q > -0.5) & (q < np.array([w, h]) - 0.5))
         assert np.abs(rect.to_original(q, view) - grid).max() <= 0.05
+
+
+@pytest.mark.parametrize("view", ["left", "right"])
+def test_valid_box_bounds_the_valid_mask(view):
+    rect = Rectification.from_calibration(CALIB)
+    for margin in (0, 2):
+        valid = rect.valid_mask(view, margin)
+        x0, y0, x1, y1 = rect.valid_box(view, margin)
+        assert valid[y0:y1, x0:x1].sum() == valid.sum()
+        assert valid[y0, x0:x1].any() and valid[y1 - 1, x0:x1].any()
+        assert valid[y0:y1, x0].any() and valid[y0:y1, x1 - 1].any()
+        assert rect.valid_box(view, margin) is rect.valid_box(view, margin)  # cached
