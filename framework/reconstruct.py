@@ -33,11 +33,12 @@ from typing import Literal
 
 import numpy as np
 from pydantic import Field, field_validator
-from scipy.interpolate import make_interp_spline, make_smoothing_spline
+from scipy.interpolate import make_interp_spline
 from scipy.ndimage import gaussian_filter1d
 
 from .errors import ReconstructionError
 from .plugin import Params
+from .smoothing import SmoothingSplines
 
 STAGE = "reconstruct"
 
@@ -147,7 +148,9 @@ def curve_parameter(uvd: np.ndarray, sigma: float = 2.0) -> np.ndarray:
     return t + 1e-6 * np.arange(n)
 
 
-def smoothing_spline(t: np.ndarray, values: np.ndarray, smoothing_px: float, *, twice: bool = True):
+def smoothing_spline(
+    t: np.ndarray, values: np.ndarray, smoothing_px: float, *, twice: bool = True, splines: SmoothingSplines | None = None
+):
     """A cubic smoothing spline through ``values`` (N, D) at ``t``, as a callable of t.
 
     The penalty is lambda * integral f''^2 with lambda = rho * h^4 (rho points per unit of t,
@@ -155,13 +158,15 @@ def smoothing_spline(t: np.ndarray, values: np.ndarray, smoothing_px: float, *, 
     at any point density. With ``twice`` the residual is smoothed once more and added back
     (Tukey's twicing): the filter becomes 1 - (1 - S)^2, which keeps bends of radius r to within
     (h / r)^8 instead of (h / r)^4, at the price of letting twice as much high-frequency noise
-    through (still 2 / (h omega)^4)."""
+    through (still 2 / (h omega)^4). ``splines``: the `SmoothingSplines` of ``t``, when several
+    fits share it (the same splines, built once)."""
     density = (len(t) - 1) / max(float(t[-1] - t[0]), 1e-12)
     lam = density * smoothing_px**4
-    first = make_smoothing_spline(t, values, lam=lam)
+    splines = splines if splines is not None else SmoothingSplines(t)
+    first = splines.fit(values, lam)
     if not twice:
         return first
-    second = make_smoothing_spline(t, values - first(t), lam=lam)
+    second = splines.fit(values - first(t), lam)
     return lambda x: first(x) + second(x)
 
 
@@ -170,20 +175,21 @@ def _spline_for_noise(t: np.ndarray, values: np.ndarray, noise_px: float):
     discrepancy principle, by bisection on log lambda (the residual grows with lambda)."""
     scale = max(float(t[-1] - t[0]), 1.0)
     lo, hi = 3 * np.log10(scale) - 14, 3 * np.log10(scale) + 6  # lambda scales as length^3
+    splines = SmoothingSplines(t)
 
     def rms(log_lam: float) -> float:
-        fit = make_smoothing_spline(t, values, lam=10.0**log_lam)
+        fit = splines.fit(values, 10.0**log_lam)
         return float(np.sqrt(np.mean((fit(t) - values) ** 2)))
 
     if rms(hi) <= noise_px:
-        return make_smoothing_spline(t, values, lam=10.0**hi)
+        return splines.fit(values, 10.0**hi)
     for _ in range(30):
         mid = 0.5 * (lo + hi)
         if rms(mid) > noise_px:
             hi = mid
         else:
             lo = mid
-    return make_smoothing_spline(t, values, lam=10.0**lo)
+    return splines.fit(values, 10.0**lo)
 
 
 SMOOTHING_LADDER_PX = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
@@ -213,8 +219,10 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     scale = max(1.0, 0.5 * float(np.median(np.diff(t))) / SMOOTHING_LADDER_PX[0])
     ladder = [h * scale for h in SMOOTHING_LADDER_PX]
 
+    splines = SmoothingSplines(t)  # every rung fits at the same t
+
     def length(h: float) -> float:
-        return polyline_length(triangulate(smoothing_spline(t, uvd, h)(dense_t), rectification))
+        return polyline_length(triangulate(smoothing_spline(t, uvd, h, splines=splines)(dense_t), rectification))
 
     # Climb only as far as the first settled step (each rung is two spline fits).
     lengths = [length(ladder[0])]
