@@ -286,10 +286,13 @@ class LSTMDetector(Detector):
         own = self.refiner.metadata if self.refiner is not None else self.metadata
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
-    def predict(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, image: np.ndarray, *, as_float: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The raw per-cell outputs (confidence (K, 15, 20), position (K, 15, 20, 2) at 640x480);
-        with ``flip_average``, averaged with those of the mirrored image (`average_with_mirror`)."""
-        x = prepare_image(image, self.channels, self.squashed)
+        with ``flip_average``, averaged with those of the mirrored image (`average_with_mirror`).
+        ``as_float``: ``image_to_float(image, self.channels)`` when the caller has it already."""
+        if as_float is None:
+            as_float = image_to_float(image, self.channels)
+        x = standardize(resize_to_input(as_float), squashed=self.squashed)[None]
         if not self.params.flip_average:
             confidence, position = self.session.run(None, {self.input_name: x})
             return confidence[0], position[0]
@@ -306,7 +309,9 @@ class LSTMDetector(Detector):
                 x0, y0, x1, y1 = content_window(valid)
                 image = image[y0:y1, x0:x1]
         size = (image.shape[1], image.shape[0])
-        confidence, position = self.predict(image)
+        # the refiner looks at the same float picture as the LSTM when it takes the same channels
+        as_float = image_to_float(image, self.channels)
+        confidence, position = self.predict(image, as_float=as_float)
         if self.refiner is None:
             cand = decode_cells(confidence, position, self.threshold)
             if len(cand) == 0 and p.fallback:
@@ -319,7 +324,7 @@ class LSTMDetector(Detector):
                 cand = decode_cells(confidence[:1], position[:1], 0.0)[:1]
             cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
             cand[:, :2] = from_input_pixels(cand[:, :2], size)
-            picture = image_to_float(image, self.refiner.channels)
+            picture = as_float if self.refiner.channels == self.channels else image_to_float(image, self.refiner.channels)
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate
             cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])

@@ -177,7 +177,7 @@ class _Scripted(LSTMDetector):
 
     script: ClassVar[dict] = {}
 
-    def predict(self, image):
+    def predict(self, image, **_):
         return self.script[self._view]
 
     def detect(self, image, ctx=None):
@@ -250,7 +250,7 @@ def test_detect_looks_at_the_valid_box_only():
     valid[108:613, 300:1100] = True  # the box (292, 100)-(1108, 621) with the padding
     ctx = StageContext(stage="detect", view="left", rng=np.random.default_rng(0), rectification=_Rect(valid), image_shape=(720, 1280))
     seen = []
-    detector.predict = lambda im: (seen.append(im.shape), detector.script["left"])[1]
+    detector.predict = lambda im, **_: (seen.append(im.shape), detector.script["left"])[1]
     cand = detector.detect(image, ctx)
     assert seen == [(521, 816, 3)]
     assert np.allclose(cand[0, :2], [292 + 816 / 2 - 0.5, 100 + 521 / 2 - 0.5])
