@@ -35,6 +35,7 @@ FORMS = ("boundary", "ridge")
 DEFAULT_S = 10.0
 DEFAULT_XI = 0.1
 DEFAULT_W = 0.1
+STRIP_ROWS = 32  # rows computed at a time: 32 x 1920 float64 = 0.5 MB
 
 
 def potential_image(
@@ -68,12 +69,19 @@ def potential_image(
         if box is not None:
             t = _outside_zeroed(t, box)
         return _cost(gradient_magnitude(_clipped(t)), s, xi, w)
-    if box is None:
-        return _cost(_clipped(t), s, xi, w)
-    x0, y0, x1, y1 = _checked_box(box, t.shape)
+    height, width = t.shape
+    x0, y0, x1, y1 = (0, 0, width, height) if box is None else _checked_box(box, t.shape)
     out = np.empty(t.shape, np.float64)
-    out.fill(_cost(np.zeros((1, 1)), s, xi, w)[0, 0])
-    out[y0:y1, x0:x1] = _cost(_clipped(t[y0:y1, x0:x1]), s, xi, w)
+    if box is not None:  # T = 0 around the box
+        background = _cost(np.zeros((1, 1)), s, xi, w)[0, 0]
+        out[:y0].fill(background)
+        out[y1:].fill(background)
+        out[y0:y1, :x0].fill(background)
+        out[y0:y1, x1:].fill(background)
+    # a few rows at a time, so the arithmetic's passes run in the CPU cache
+    for top in range(y0, y1, STRIP_ROWS):
+        rows = slice(top, min(top + STRIP_ROWS, y1))
+        out[rows, x0:x1] = _cost(_clipped(t[rows, x0:x1]), s, xi, w)
     return out
 
 

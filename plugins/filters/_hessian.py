@@ -34,6 +34,7 @@ from typing import Annotated
 import cv2
 import numpy as np
 from pydantic import Field
+from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import FilterParams
 
 POLARITIES = ("dark", "bright")
@@ -49,6 +50,16 @@ class HessianFilterParams(FilterParams):
     sigmas: tuple[Annotated[float, Field(gt=0)], ...] = Field(
         (1.0, 2.0, 3.0, 4.0), min_length=1, description="scales σᵢ in pixels (eq. 3-5), each > 0"
     )
+
+
+def as_gray(image: np.ndarray) -> np.ndarray:
+    """`suturekit.framework.imageops.to_gray` of ``image``; a float32 HxW image already in
+    [0, 1] (the filter plugins' input) is returned as it is, after two reductions instead of
+    to_gray's clipping copies (NaN fails the range test and takes the general path)."""
+    array = np.asarray(image)
+    if array.dtype == np.float32 and array.ndim == 2 and array.size and array.min() >= 0 and array.max() <= 1:
+        return array
+    return to_gray(array)
 
 
 def kernel_radius(sigma: float) -> int:

@@ -86,10 +86,16 @@ inline std::int32_t float_bits(float x) {
   return bits;
 }
 
-// On x86-64 the loops are also compiled for AVX2 (8 floats at a time) and the CPU picks at load
-// time; elsewhere they are compiled once for the baseline.
+// On x86-64 the loops are also compiled for AVX-512F (16 floats at a time) and AVX2 (8) and the
+// CPU picks at load time; elsewhere they are compiled once for the baseline.
+// AVX-512F has fused multiply-add, which the compiler would use for a * b + c: one rounding
+// instead of two, so a clone would differ from the others (and from the numpy reference) in
+// the last bits. Every clone rounds each operation on its own.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("fp-contract=off")
+#endif
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define SUTUREKIT_CLONES __attribute__((target_clones("avx2", "default")))
+#define SUTUREKIT_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define SUTUREKIT_CLONES
 #endif

@@ -40,11 +40,10 @@ from collections.abc import Sequence
 import numpy as np
 from pydantic import Field
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, check_sigmas, multiscale_max, polarity_signs
+from ._hessian import HessianFilterParams, as_gray, check_sigmas, multiscale_max, polarity_signs
 
 GREY_LEVELS = 255.0  # C is expressed in 8-bit grey levels
 TINY = np.float32(1e-30)
@@ -90,7 +89,7 @@ def frangi(
     if not 0 <= gamma < 3:
         raise ValueError(f"gamma must be in [0, 3), got {gamma}")
 
-    gray = to_gray(image)
+    gray = as_gray(image)
     polarity, signs = polarity_signs(polarity, gray.shape)
     blob_gain = np.float32(-1.0 / (2.0 * beta * beta))
 

@@ -25,11 +25,10 @@ from collections.abc import Sequence
 
 import numpy as np
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.imageops import to_gray
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, check_sigmas, multiscale_max, polarity_signs
+from ._hessian import HessianFilterParams, as_gray, check_sigmas, multiscale_max, polarity_signs
 
 # sup of σ²·∂²(G_σ ∗ I) over images I with values in [0, 1]: the integral of (σ² G'')₊.
 STRONGEST_LINE = 2.0 * math.exp(-0.5) / math.sqrt(2.0 * math.pi)
@@ -58,7 +57,7 @@ def sato(
         elsewhere; None: the whole image.
     """
     sigmas = check_sigmas(sigmas)
-    gray = to_gray(image)
+    gray = as_gray(image)
     polarity, signs = polarity_signs(polarity, gray.shape)
     sign = np.float32(1.0 if polarity == "dark" else -1.0)
 

@@ -72,3 +72,14 @@ def test_filter_window_covers_the_support_and_keeps_the_alignment():
         _hessian.filter_window((10, 10, 10, 20), (300, 1000), SIGMAS)
     with pytest.raises(ValueError, match="box"):
         _hessian.filter_window((10, 10, 1001, 20), (300, 1000), SIGMAS)
+
+
+def test_as_gray_takes_a_clean_grey_image_as_it_is_and_converts_the_rest():
+    from suturekit.framework.imageops import to_gray
+
+    clean = textured_image((20, 30), seed=1)
+    assert _hessian.as_gray(clean) is clean
+    for image in (clean * 2 - 0.5, np.where(clean > 0.5, np.nan, clean).astype(np.float32),
+                  (clean * 255).astype(np.uint8), clean.astype(np.float64), np.dstack([clean] * 3)):
+        converted = _hessian.as_gray(image)
+        assert converted.dtype == np.float32 and np.array_equal(converted, to_gray(image))
