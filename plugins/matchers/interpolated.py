@@ -48,12 +48,12 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
-from suturekit.framework.scoring import point_to_polyline_distances
 
 from .photometric import refine_disparity
 from .polyline import (
     arc_length,
     clean_polyline,
+    near_polyline,
     resample_by_count,
     resample_by_spacing,
     row_crossings,
@@ -358,7 +358,7 @@ def match_interpolated(
     disparity = _refine_with_weak_crossings(disparity, interpolated, weak_crossings, row_noise, interpolation_error_px)
     if max_right_offset_px is not None and interpolated.any():
         candidates = np.column_stack([points[interpolated, 0] - disparity[interpolated], points[interpolated, 1]])
-        seen = point_to_polyline_distances(candidates, R) <= max_right_offset_px
+        seen = near_polyline(candidates, R, max_right_offset_px)
         interpolated[np.flatnonzero(interpolated)[~seen]] = False
     keep = matched | interpolated
     left_out = points[keep]

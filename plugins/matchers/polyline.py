@@ -17,6 +17,37 @@ def clean_polyline(points: np.ndarray) -> np.ndarray:
     return pts[keep]
 
 
+def near_polyline(points: np.ndarray, polyline: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: whether each of ``points`` (N, 2) lies within ``radius`` of the polyline
+    (M, 2), i.e. ``point_to_polyline_distances(points, polyline) <= radius``
+    (`suturekit.framework.scoring`), with the same arithmetic for each point and segment, but
+    only for the segments whose bounding box, grown by the radius and a pixel (rounding), holds
+    the point: a thread's centreline has a few such segments near a point, not all of them."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    polyline = np.asarray(polyline, np.float64).reshape(-1, 2)
+    if len(polyline) == 0:
+        raise ValueError("the polyline has no points")
+    if len(polyline) == 1:
+        return np.linalg.norm(points - polyline[0], axis=1) <= radius
+    start, end = polyline[:-1], polyline[1:]
+    step = end - start
+    length_sq = np.maximum((step * step).sum(axis=1), 1e-300)
+    reach = float(radius) + 1.0
+    low, high = np.minimum(start, end) - reach, np.maximum(start, end) + reach
+    out = np.zeros(len(points), dtype=bool)
+    block = max(1, 2_000_000 // len(start))  # bounds the (block, M) box tests
+    for first in range(0, len(points), block):
+        p = points[first:first + block]
+        inside = np.all((p[:, None, :] >= low[None]) & (p[:, None, :] <= high[None]), axis=2)
+        which, segment = np.nonzero(inside)
+        rel = p[which] - start[segment]
+        t = np.clip((rel * step[segment]).sum(axis=1) / length_sq[segment], 0.0, 1.0)
+        gap = rel - t[:, None] * step[segment]
+        close = np.sqrt((gap * gap).sum(axis=1)) <= radius
+        out[first + which[close]] = True
+    return out
+
+
 def arc_length(points: np.ndarray) -> np.ndarray:
     """Cumulative arc length at each sample (0 at the first)."""
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
