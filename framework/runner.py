@@ -2,8 +2,12 @@
 
 Stages run in topological order; per-view stages once for each view (left, then right) on the
 rectified images, followed by the plugin's ``reconcile`` over both views; stereo stages once.
-Every stage is timed and every output is type-checked and logged to Rerun by the runner. The
-framework's own steps — rectification before, triangulation and length after — are timed too.
+The two views run on two threads, and consecutive per-view stages whose plugins have nothing to
+reconcile run as one stretch per view (a view never waits for the other between them: on a
+pair whose left arrival map takes ten times the right one's, the right view traces meanwhile).
+Every stage is timed (a per-view stage: its slower view, plus its reconcile) and every output
+is type-checked and logged to Rerun by the runner. The framework's own steps — rectification
+before, triangulation and length after — are timed too; ``total`` is the run's wall clock.
 """
 from __future__ import annotations
 
@@ -128,48 +132,30 @@ class Runner:
 
         pipeline = self.pipeline
         height, width = images["left"].shape[:2]
-        for name in pipeline.order:
-            stage = pipeline.stages[name]
+        for segment in self._segments():
+            first = pipeline.stages[segment[0]]
+            if first.per_view:
+                self._run_views(segment, outputs, rect, (height, width), recording, timings)
+                continue
+            name, stage = segment[0], first
             plugin = self.plugins[name]
             t0 = time.perf_counter()
-            if stage.per_view:
-                extras: list[tuple[str | None, str, Any]] = []
-
-                def one_view(vi: int, view: str) -> dict[str, Any]:
-                    inputs = {k: (outputs[(w.stage, view)][w.output] if w else None) for k, w in stage.inputs.items()}
-                    ctx = self._context(name, view, vi, rect, (height, width), extras)
-                    return self._call(plugin, stage, inputs, ctx)
-
-                per_view = dict(zip(VIEWS, self._map(one_view, list(enumerate(VIEWS)))))
-                ctx = self._context(name, None, 2, rect, (height, width), extras)
-                per_view = plugin.reconcile(per_view, ctx)
-                if recording.enabled:  # logged here, on the thread that set the time
-                    for view, ename, value in extras:
-                        _log_extra(recording, name, view, ename, value)
-                for view in VIEWS:
-                    outputs[(name, view)] = per_view[view]
-            else:
-                inputs = {}
-                for k, w in stage.inputs.items():
-                    if w is None:
-                        inputs[k] = None
-                    elif pipeline.stages[w.stage].per_view if w.stage in pipeline.stages else True:
-                        inputs[k] = {v: outputs[(w.stage, v)][w.output] for v in VIEWS}
-                    else:
-                        inputs[k] = outputs[(w.stage, None)][w.output]
-                extras = []
-                ctx = self._context(name, None, 2, rect, (height, width), extras)
-                outputs[(name, None)] = self._call(plugin, stage, inputs, ctx)
-                if recording.enabled:
-                    for view, ename, value in extras:
-                        _log_extra(recording, name, view, ename, value)
-            timings[name] = time.perf_counter() - t0
+            inputs = {}
+            for k, w in stage.inputs.items():
+                if w is None:
+                    inputs[k] = None
+                elif pipeline.stages[w.stage].per_view if w.stage in pipeline.stages else True:
+                    inputs[k] = {v: outputs[(w.stage, v)][w.output] for v in VIEWS}
+                else:
+                    inputs[k] = outputs[(w.stage, None)][w.output]
+            extras: list[tuple[str | None, str, Any]] = []
+            ctx = self._context(name, None, 2, rect, (height, width), extras)
+            outputs[(name, None)] = self._call(plugin, stage, inputs, ctx)
             if recording.enabled:
-                for (sname, view), values in outputs.items():
-                    if sname != name:
-                        continue
-                    for oname, out in stage.plugin.outputs.items():
-                        recording.log_output(name, view, oname, out.type, values.get(oname))
+                for view, ename, value in extras:
+                    _log_extra(recording, name, view, ename, value)
+            timings[name] = time.perf_counter() - t0
+            self._log_outputs(recording, name, outputs)
 
         matcher = pipeline.stage_of_kind("matcher")
         matched = outputs[(matcher.name, None)]
@@ -181,6 +167,82 @@ class Runner:
             keypoints = _keypoints_3d(matched, rect)
             recording.log_world(points_mm, keypoints)
         return points_mm, length_mm
+
+    def _segments(self) -> list[list[str]]:
+        """The stages in order, in runs that go through without waiting for the other view:
+        consecutive per-view stages, each run ending at a stage whose plugin reconciles the two
+        views (`Plugin.reconcile` overridden) or before a stereo stage. A stereo stage is a run
+        of its own."""
+        segments: list[list[str]] = []
+        open_run = False
+        for name in self.pipeline.order:
+            if not self.pipeline.stages[name].per_view:
+                segments.append([name])
+                open_run = False
+                continue
+            if open_run:
+                segments[-1].append(name)
+            else:
+                segments.append([name])
+            open_run = type(self.plugins[name]).reconcile is Plugin.reconcile
+        return segments
+
+    def _run_views(
+        self, segment: list[str], outputs: dict, rect: Any, shape: tuple[int, int], recording: RunRecording,
+        timings: dict[str, float],
+    ) -> None:
+        """A run of per-view stages: each view goes through all of them on its own thread (a view
+        that finishes a stage early goes on to the next instead of waiting for the other), then
+        each stage's `reconcile` over both views. A stage's time is its slower view's plus its
+        reconcile. On failure the stages before the earliest failing one keep their outputs and
+        that failure is raised (the left view's, when both views fail at one stage)."""
+        pipeline = self.pipeline
+        extras: dict[str, list[tuple[str | None, str, Any]]] = {name: [] for name in segment}
+
+        def one_view(vi: int, view: str) -> tuple[dict[str, dict[str, Any]], dict[str, float], tuple[int, BaseException] | None]:
+            done: dict[str, dict[str, Any]] = {}
+            spent: dict[str, float] = {}
+            for index, name in enumerate(segment):
+                stage = pipeline.stages[name]
+                t0 = time.perf_counter()
+                try:
+                    inputs = {
+                        k: ((done[w.stage] if w.stage in done else outputs[(w.stage, view)])[w.output] if w else None)
+                        for k, w in stage.inputs.items()
+                    }
+                    ctx = self._context(name, view, vi, rect, shape, extras[name])
+                    done[name] = self._call(self.plugins[name], stage, inputs, ctx)
+                except BaseException as exc:  # raised below, after the other view finished
+                    return done, spent, (index, exc)
+                spent[name] = time.perf_counter() - t0
+            return done, spent, None
+
+        per_view = dict(zip(VIEWS, self._map(one_view, list(enumerate(VIEWS)))))
+        failures = [(failed[0], vi, failed[1]) for vi, view in enumerate(VIEWS) if (failed := per_view[view][2]) is not None]
+        stop = min(failures, key=lambda f: f[:2])[0] if failures else len(segment)
+        for name in segment[:stop]:
+            t0 = time.perf_counter()
+            ctx = self._context(name, None, 2, rect, shape, extras[name])
+            reconciled = self.plugins[name].reconcile({view: per_view[view][0][name] for view in VIEWS}, ctx)
+            if recording.enabled:  # logged here, on the thread that set the time
+                for view, ename, value in extras[name]:
+                    _log_extra(recording, name, view, ename, value)
+            for view in VIEWS:
+                outputs[(name, view)] = reconciled[view]
+            timings[name] = max(per_view[view][1][name] for view in VIEWS) + time.perf_counter() - t0
+            self._log_outputs(recording, name, outputs)
+        if failures:
+            raise min(failures, key=lambda f: f[:2])[2]
+
+    def _log_outputs(self, recording: RunRecording, name: str, outputs: dict) -> None:
+        if not recording.enabled:
+            return
+        stage = self.pipeline.stages[name]
+        for (sname, view), values in outputs.items():
+            if sname != name:
+                continue
+            for oname, out in stage.plugin.outputs.items():
+                recording.log_output(name, view, oname, out.type, values.get(oname))
 
     def _detected_tips(self, outputs: dict, rect: Any) -> dict[str, list[float]] | None:
         """The detector stage's tips in original pixels (as result.json gives them); None when

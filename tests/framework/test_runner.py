@@ -1,0 +1,84 @@
+"""The runner's order of work: per-view stages without a reconcile run through per view."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from helpers.scenes import HEIGHT, WIDTH, ideal_calibration
+from suturekit.framework.api import prepare_pipeline
+from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.runner import Runner
+
+
+def pair() -> tuple[np.ndarray, np.ndarray]:
+    images = []
+    for shift in (0, -20):
+        img = np.full((HEIGHT, WIDTH, 3), 180, np.uint8)
+        img[119:122, 100 + shift:161 + shift] = 40
+        images.append(img)
+    return images[0], images[1]
+
+
+@pytest.fixture
+def runner(fake_plugins, fake_pipeline) -> Runner:
+    return Runner(prepare_pipeline(fake_pipeline))
+
+
+def test_stages_between_reconciles_form_one_stretch(runner):
+    # the detector and the tracer reconcile the views; the filter and the solver do not
+    assert runner._segments() == [["detect"], ["enhance", "arrival", "trace"], ["match"]]
+
+
+def test_a_view_goes_on_while_the_other_is_still_at_an_earlier_stage(runner):
+    right_traced = threading.Event()
+    solver, tracer = runner.plugins["arrival"], runner.plugins["trace"]
+    solve, trace = solver.run, tracer.run
+
+    def slow_left_solve(inputs, ctx):
+        if ctx.view == "left":  # with a barrier after each stage this would time out
+            assert right_traced.wait(timeout=20), "the right view waited for the left one"
+        return solve(inputs, ctx)
+
+    def trace_and_signal(inputs, ctx):
+        if ctx.view == "right":
+            right_traced.set()
+        return trace(inputs, ctx)
+
+    solver.run, tracer.run = slow_left_solve, trace_and_signal
+    out = runner.run(*pair(), ideal_calibration())
+    assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)
+    assert {"enhance", "arrival", "trace", "total"} <= set(out.timings)
+
+
+def test_the_result_is_that_of_a_barrier_after_every_stage(fake_plugins, fake_pipeline):
+    stretched = Runner(prepare_pipeline(fake_pipeline))
+    barriers = Runner(prepare_pipeline(fake_pipeline))
+    barriers._segments = lambda: [[name] for name in barriers.pipeline.order]
+    a, b = (r.run(*pair(), ideal_calibration()) for r in (stretched, barriers))
+    a.result.pop("timings_s"), b.result.pop("timings_s")
+    assert a.result == b.result
+    for key in a.outputs:
+        for name, value in a.outputs[key].items():
+            assert np.array_equal(np.asarray(value), np.asarray(b.outputs[key][name]))
+
+
+def test_the_earliest_failing_stage_is_reported_and_what_came_before_it_kept(runner):
+    solver, filt = runner.plugins["arrival"], runner.plugins["enhance"]
+    solve, enhance = solver.run, filt.run
+
+    def fail_left(inputs, ctx):
+        if ctx.view == "left":
+            raise ReconstructionError("left solver gave up")
+        return solve(inputs, ctx)
+
+    def fail_right(inputs, ctx):
+        if ctx.view == "right":
+            raise ReconstructionError("right filter gave up")
+        return enhance(inputs, ctx)
+
+    solver.run, filt.run = fail_left, fail_right
+    with pytest.raises(ReconstructionError, match="right filter") as failure:
+        runner.run(*pair(), ideal_calibration())
+    assert failure.value.stage == "enhance" and failure.value.view == "right"
+    assert failure.value.detected_tips_px is not None  # the detector's outputs were kept
