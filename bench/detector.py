@@ -3,6 +3,7 @@
     .venv/bin/python bench/detector.py --data DIR [--model FILE] [--threads 1] [--repeats 20]
     .venv/bin/python bench/detector.py --generate 140 --seed 20240602 --data /tmp/heldout
     .venv/bin/python bench/detector.py --data DIR --proposal-recall [--model FILE]
+    .venv/bin/python bench/detector.py --data DIR --failures [--model FILE] [--param NAME=VALUE]
 
 ``--generate N`` first renders N scenes (all scenarios in turn) into DIR with the given generator
 seed (the shipped model's held-out set is seed 20240602, 140 scenes, 20 per scenario; it trained
@@ -17,6 +18,11 @@ candidate).
 views the tip (IoU >= 0.5 of the 32 px boxes) is among the candidates the refiner would be given
 (decoding down to ``proposal_threshold``, NMS, at most ``proposals``; each view on its own, no
 stereo step), and the median distance of the nearest proposal.
+
+``--failures`` runs the detector as for the F1 and classifies each view
+(`suturekit.plugins.detectors.diagnosis.classify_view`: ok, the tip not proposed, the other end or
+clutter reported, the tip proposed but below the threshold): the counts per scenario, then one line
+per failing view.
 """
 from __future__ import annotations
 
@@ -29,7 +35,7 @@ import numpy as np
 from suturekit.framework.calibration import load_calibration
 from suturekit.framework.detection import evaluate_detector
 from suturekit.framework.errors import UsageError
-from suturekit.framework.io import load_image
+from suturekit.framework.io import load_image, read_json
 from suturekit.framework.pipeline import parse_assignments
 from suturekit.framework.plugin import StageContext
 from suturekit.framework.stereo import Rectification
@@ -52,14 +58,12 @@ def timing(detector: LSTMDetector, image: np.ndarray, ctx: StageContext | None, 
 
 
 
-def proposal_recall(data: str | Path, detector: LSTMDetector) -> dict[str, dict[str, float]]:
-    """Per scenario (and overall): views, views with the tip among the proposals, the median
-    distance (original pixels) from the tip to its nearest proposal. ``detector`` must run
-    without the refiner, its threshold and candidate limit set to the proposal settings."""
-    from suturekit.framework.detection import match_tips
+def view_proposals(data: str | Path, detector: LSTMDetector):
+    """Per view of each scene in ``data``: (scene folder, view, truth dict, the view's original
+    image size, the detector's candidates (N, 3) in original pixels), each view on its own (no
+    stereo step). ``detector`` is run without the refiner for the LSTM's proposals."""
     from suturekit.framework.io import read_json
 
-    found: dict[str, list[tuple[bool, float]]] = {}
     for scene in sorted(p for p in Path(data).iterdir() if (p / "truth.json").is_file()):
         truth = read_json(scene / "truth.json", "truth.json")
         rect = Rectification.from_calibration(load_calibration(scene / "stereo.yml"))
@@ -68,14 +72,55 @@ def proposal_recall(data: str | Path, detector: LSTMDetector) -> dict[str, dict[
             image = rect.rectify_image(original, view)
             ctx = StageContext(stage="detect", view=view, rng=np.random.default_rng(0), rectification=rect, image_shape=image.shape[:2])
             cand = np.asarray(detector.detect(image, ctx), np.float64).reshape(-1, 3)
-            tip = np.asarray(truth[view]["tip_px"], np.float64).reshape(1, 2)
-            points = rect.to_original(cand[:, :2], view) if len(cand) else np.zeros((0, 2))
-            hit = bool(match_tips(points, tip, (original.shape[1], original.shape[0])))
-            nearest = float(np.hypot(*(points - tip).T).min()) if len(points) else float("inf")
-            found.setdefault(truth.get("scenario", "unknown"), []).append((hit, nearest))
+            if len(cand):
+                cand[:, :2] = rect.to_original(cand[:, :2], view)
+            yield scene, view, truth, (original.shape[1], original.shape[0]), cand
+
+
+def proposal_recall(data: str | Path, detector: LSTMDetector) -> dict[str, dict[str, float]]:
+    """Per scenario (and overall): views, views with the tip among the proposals, the median
+    distance (original pixels) from the tip to its nearest proposal. ``detector`` must run
+    without the refiner, its threshold and candidate limit set to the proposal settings."""
+    from suturekit.framework.detection import match_tips
+
+    found: dict[str, list[tuple[bool, float]]] = {}
+    for _, view, truth, size, cand in view_proposals(data, detector):
+        tip = np.asarray(truth[view]["tip_px"], np.float64).reshape(1, 2)
+        hit = bool(match_tips(cand[:, :2], tip, size)) if len(cand) else False
+        nearest = float(np.hypot(*(cand[:, :2] - tip).T).min()) if len(cand) else float("inf")
+        found.setdefault(truth.get("scenario", "unknown"), []).append((hit, nearest))
     found["overall"] = [v for name in sorted(found) for v in found[name]]
     return {name: {"views": len(v), "found": sum(h for h, _ in v), "median_nearest_px": float(np.median([d for _, d in v]))}
             for name, v in found.items()}
+
+
+def proposer(detector: LSTMDetector) -> LSTMDetector:
+    """The LSTM of ``detector`` alone, decoding as it does for its refiner (``proposal_threshold``,
+    ``proposals``, NMS): the candidates the refiner is given."""
+    p = detector.params
+    return LSTMDetector(LSTMDetector.Params(model=p.model, threads=p.threads, refine=False, crop_to_valid=p.crop_to_valid,
+                                            threshold=p.proposal_threshold, max_candidates=p.proposals, nms_radius_px=p.nms_radius_px))
+
+
+def failures(data: str | Path, detector: LSTMDetector) -> tuple[dict[str, dict[str, int]], list[str]]:
+    """Each view's `classify_view` class: the counts per scenario (and overall) and a line per
+    failing view (scene, view, class, the chosen tip's error)."""
+    from suturekit.framework.detection import evaluate_detector
+    from suturekit.plugins.detectors.diagnosis import FAILURE_CLASSES, classify_view
+
+    rows = evaluate_detector(data, detector)["rows"]
+    proposals = {(scene.name, view): cand for scene, view, _, _, cand in view_proposals(data, proposer(detector))}
+    counts: dict[str, dict[str, int]] = {}
+    lines = []
+    for row in rows:
+        truth = read_json(Path(data) / row["scene"] / "truth.json", "truth.json")[row["view"]]
+        kind = classify_view(proposals[(row["scene"], row["view"])], np.asarray(row["candidates"]).reshape(-1, 3), truth["tip_px"],
+                             truth["end_px"], tuple(row["image_size"]), detector.threshold)
+        for name in (row["scenario"], "overall"):
+            counts.setdefault(name, dict.fromkeys(FAILURE_CLASSES, 0))[kind] += 1
+        if kind != "ok":
+            lines.append(f"{row['scene']} {row['view']}: {kind} (chosen tip {row['chosen_error_px']:.1f} px off)")
+    return {name: counts[name] for name in sorted(counts, key=lambda n: (n == "overall", n))}, lines
 
 
 def _params(parser: argparse.ArgumentParser, pairs: list[str]) -> dict:
@@ -97,6 +142,7 @@ def main() -> None:
     parser.add_argument("--no-crop", action="store_true", help="look at the whole rectified frame, not the box of its valid pixels")
     parser.add_argument("--proposal-recall", action="store_true",
                         help="only count the views whose tip is among the LSTM's proposals to the refiner (see the module's doc)")
+    parser.add_argument("--failures", action="store_true", help="classify each view's failure (see the module's doc), no timing")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="a detector parameter (LSTMParams), e.g. --param proposals=12 --param stereo_search=false; repeatable")
     args = parser.parse_args()
@@ -117,6 +163,16 @@ def main() -> None:
     params = LSTMDetector.Params(model=args.model, threads=args.threads, refine=not args.no_refine, crop_to_valid=not args.no_crop,
                                  **_params(parser, args.param))
     detector = LSTMDetector(params)
+    if args.failures:
+        from suturekit.plugins.detectors.diagnosis import FAILURE_CLASSES
+
+        counts, lines = failures(args.data, detector)
+        print(f"failures of {detector.model_path} + refiner {detector.refiner.path if detector.refiner else None}, threshold {detector.threshold}, data {args.data}")
+        print(f"{'scenario':<16}" + "".join(f"{c:>17}" for c in FAILURE_CLASSES))
+        for name, c in counts.items():
+            print(f"{name:<16}" + "".join(f"{c[k]:>17}" for k in FAILURE_CLASSES))
+        print("\n".join(lines))
+        return
     result = evaluate_detector(args.data, detector, progress=True)
     refiner = f" + refiner {detector.refiner.path} ({detector.refiner.path.stat().st_size / 1e6:.2f} MB)" if detector.refiner else ""
     print(f"\nmodel {detector.model_path} ({detector.model_path.stat().st_size / 1e6:.2f} MB){refiner}, threshold {detector.threshold}, data {args.data}")
