@@ -12,6 +12,14 @@ TIP_RING_RADII = (10, 20)
 TIP_DISC_PERCENTILES = (10.0, 90.0)
 # Without a tip: a thin thread is a small fraction of the image, a tail of its histogram.
 IMAGE_TAIL_PERCENTILES = (1.0, 99.0)
+# The check of a polarity near the tip (`tip_line_score`): circles round the tip, the lateral
+# offset (px) a line's crossing of a circle is compared with, how far apart (degrees) two
+# crossings must lie to be two lines, and how much more line-like than the first choice the
+# other polarity must look to replace it.
+TIP_LINE_RADII = (6.0, 9.0, 12.0, 15.0, 18.0)
+TIP_LINE_LATERAL_PX = 3.0
+TIP_LINE_APART_DEG = 60.0
+TIP_LINE_SWITCH_RATIO = 4.0
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -89,7 +97,10 @@ def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
     is its end, and a detector may miss by a pixel or two): a few thread pixels move one
     extreme. Without a tip: the same rule on the whole image, with its median as the background
     and its 1st and 99th percentiles as the extremes (a thin thread is one tail of the
-    histogram). Ties go to "dark", the paper's case.
+    histogram). Ties go to "dark", the paper's case. (Not checked by `tip_line_score` as
+    `contrast_gray`'s colour is: on luma the two polarities' scores are often both at the noise
+    level, and on the tuning views of bench/tracers.py the check flipped two right choices of
+    seven.)
     """
     gray = np.asarray(gray, dtype=np.float32)
     if gray.ndim != 2:
@@ -107,6 +118,43 @@ def auto_polarity(gray: np.ndarray, tip: np.ndarray | None = None) -> str:
         gray, (IMAGE_TAIL_PERCENTILES[0], 50.0, IMAGE_TAIL_PERCENTILES[1])
     )
     return _darker_or_brighter(float(median), float(low), float(high))
+
+
+def tip_line_score(gray: np.ndarray, tip: np.ndarray) -> float:
+    """How clearly ``gray`` (HxW; the thread the bright side) shows one line ending at the tip.
+
+    The tip is the thread's end, so every circle round it (radii `TIP_LINE_RADII`) crosses the
+    thread once: there the grey level along the circle peaks above its level `TIP_LINE_LATERAL_PX`
+    to both sides (the higher of the two; beside a dark line or on a blob's edge one side is as
+    high). On each circle the highest such peak less the highest one at least
+    `TIP_LINE_APART_DEG` away from it scores the circle; the median over the circles is the score
+    (grey units). A line passing through the tip (a crease) crosses each circle twice and a blob
+    (a highlight) gives no narrow peak, so both score near 0: the disc's extreme at the tip
+    (`auto_polarity`, `contrast_gray`) can be either, the thread's own colour scores high.
+    The image is smoothed (σ = 1 px) in a window round the tip first; 0 when the tip is off it.
+    """
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    height, width = gray.shape[:2]
+    reach = int(np.ceil(max(TIP_LINE_RADII) + TIP_LINE_LATERAL_PX)) + 4
+    x0, x1 = max(0, round(x) - reach), min(width, round(x) + reach + 1)
+    y0, y1 = max(0, round(y) - reach), min(height, round(y) + reach + 1)
+    if x0 >= x1 or y0 >= y1:
+        return 0.0
+    window = cv2.GaussianBlur(np.ascontiguousarray(gray[y0:y1, x0:x1], dtype=np.float32), (0, 0), 1.0)
+    scores = []
+    for radius in TIP_LINE_RADII:
+        count = int(np.ceil(2 * np.pi * radius))
+        angle = 2 * np.pi * np.arange(count) / count
+        map_x = (x - x0 + radius * np.cos(angle)).astype(np.float32).reshape(1, -1)
+        map_y = (y - y0 + radius * np.sin(angle)).astype(np.float32).reshape(1, -1)
+        level = cv2.remap(window, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+        shift = max(1, round(TIP_LINE_LATERAL_PX * count / (2 * np.pi * radius)))
+        peak = level - np.maximum(np.roll(level, shift), np.roll(level, -shift))
+        best = int(np.argmax(peak))
+        apart = np.abs((np.arange(count) - best + count // 2) % count - count // 2) * (360.0 / count)
+        second = peak[apart > TIP_LINE_APART_DEG]
+        scores.append(float(peak[best]) - max(float(second.max()) if second.size else 0.0, 0.0))
+    return float(np.median(scores))
 
 
 def polarity_at_tip(image: np.ndarray, tip: np.ndarray) -> str:
@@ -163,6 +211,7 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     background = np.median(ring, axis=0)
     far = np.linalg.norm(disc - background, axis=1)
     thread = disc[far >= np.percentile(far, 75.0)].mean(axis=0)
+    thread = _checked_colour(colour, tip, disc, background, thread)
     direction = (thread - background).astype(np.float64)
     if np.abs(direction).sum() < 1e-4:  # no colour difference to use
         gray = to_gray(image)
@@ -174,6 +223,34 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     np.clip(gray, 0.0, 1.0, out=gray)
     level = float(np.clip(thread @ weights + offset, 0.0, 1.0))
     return np.ascontiguousarray(gray, dtype=np.float32), "bright", level
+
+
+def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, background: np.ndarray,
+                    thread: np.ndarray) -> np.ndarray:
+    """The thread's colour at the tip, ``thread`` (the disc's farthest from the background), or
+    the disc's extreme on the other side of the background's brightness where that colour
+    makes a line ending at the tip `TIP_LINE_SWITCH_RATIO` times as clearly (`tip_line_score`
+    on the image projected onto each colour's direction from the background): a white
+    highlight or a dark crease at the tip can lie farther from the background than the thread."""
+    luma_weights = np.array([0.114, 0.587, 0.299])  # BGR, as to_gray
+    luma = disc @ luma_weights
+    brighter = float((thread - background) @ luma_weights) > 0
+    low, high = np.percentile(luma, TIP_DISC_PERCENTILES)
+    other = disc[luma <= low].mean(axis=0) if brighter else disc[luma >= high].mean(axis=0)
+    first, second = thread - background, other - background
+    if (float(second @ luma_weights) > 0) == brighter or not np.abs(second).sum() > 1e-4:
+        return thread  # not the other side of the background: no other polarity to weigh
+
+    def score(direction: np.ndarray) -> float:
+        unit = (direction / np.linalg.norm(direction)).astype(np.float32)
+        x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+        reach = int(np.ceil(max(TIP_LINE_RADII) + TIP_LINE_LATERAL_PX)) + 8
+        x0, y0 = max(0, round(x) - reach), max(0, round(y) - reach)
+        crop = colour[y0 : round(y) + reach + 1, x0 : round(x) + reach + 1]
+        gray = cv2.transform(np.ascontiguousarray(crop), unit.reshape(1, 3)).reshape(crop.shape[:2])
+        return tip_line_score(gray, np.array([x - x0, y - y0]))
+
+    return other if score(second) > TIP_LINE_SWITCH_RATIO * max(score(first), 0.0) else thread
 
 
 # The neighbourhood a thread is compared with, for a polarity per pixel: wide enough that the

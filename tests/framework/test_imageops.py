@@ -161,3 +161,65 @@ def test_to_float_scales_by_dtype_and_keeps_the_channels():
     out = to_float(floats)
     assert out.dtype == np.float32 and out.shape == (2, 2, 3)
     np.testing.assert_allclose(out, floats, atol=1e-7)
+
+
+def _segment(shape, start, end, width):
+    """A float mask of a straight stroke (anti-aliased by a small blur)."""
+    canvas = np.zeros(shape, np.uint8)
+    cv2.line(canvas, tuple(int(v) for v in start), tuple(int(v) for v in end), 255, width, cv2.LINE_AA)
+    return canvas.astype(np.float32) / 255.0
+
+
+def test_tip_line_score_prefers_a_line_ending_at_the_tip():
+    from suturekit.framework.imageops import tip_line_score
+
+    shape, tip = (80, 80), np.array([40.0, 40.0])
+    ending = 0.2 + 0.5 * _segment(shape, (40, 40), (75, 52), 3)  # a line that starts at the tip
+    passing = 0.2 + 0.5 * _segment(shape, (5, 28), (75, 52), 3)  # the same line carrying on through it
+    blob = np.full(shape, 0.2, np.float32)
+    cv2.circle(blob, (44, 40), 12, 0.7, -1)  # a highlight covering the tip
+    flat = np.full(shape, 0.2, np.float32)
+    end_score = tip_line_score(ending, tip)
+    assert end_score > 0.2
+    assert tip_line_score(passing, tip) < 0.25 * end_score
+    assert tip_line_score(blob, tip) < 0.25 * end_score
+    assert tip_line_score(flat, tip) == pytest.approx(0.0, abs=1e-6)
+    assert tip_line_score(1.0 - ending, tip) < 0.25 * end_score  # the dark side of a bright line
+    assert tip_line_score(ending, np.array([-100.0, 40.0])) == 0.0  # the tip off the image
+
+
+def _highlighted_tip_scene():
+    """Pink tissue, a dark blue-grey thread ending at (60, 60) and a white highlight streak
+    across its tip, brighter against the tissue than the thread is darker (so the disc's
+    farthest colour from the background is the highlight's)."""
+    height, width = 120, 160
+    image = np.empty((height, width, 3), np.float32)
+    image[:] = (0.60, 0.63, 0.99)  # BGR pink
+    thread = _segment((height, width), (60, 60), (150, 110), 3)[..., None]
+    image = image * (1 - thread) + np.array([0.38, 0.45, 0.58], np.float32) * thread
+    streak = np.zeros((height, width), np.float32)
+    cv2.ellipse(streak, (66, 60), (14, 4), 75.0, 0, 360, 1.0, -1)
+    streak = cv2.GaussianBlur(streak, (0, 0), 1.0)[..., None]
+    image = image * (1 - streak) + np.array([0.95, 0.97, 0.98], np.float32) * streak
+    return (np.clip(image, 0, 1) * 255).round().astype(np.uint8), np.array([60.0, 60.0])
+
+
+def test_contrast_gray_takes_the_threads_colour_not_a_highlight_at_the_tip():
+    from suturekit.framework import imageops
+
+    image, tip = _highlighted_tip_scene()
+    gray, polarity, _ = imageops.contrast_gray(image, tip, return_level=True)
+    assert polarity == "bright"
+    on_thread = gray[85, 110]  # on the thread, far from the streak (the line passes (110, 85.8))
+    background = gray[20, 120]
+    highlight = gray[50, 63]  # inside the streak, off the thread
+    assert on_thread > background + 0.05  # the thread is the bright side
+    assert highlight <= background + 0.02  # the highlight is not
+    # without the check the highlight's colour is taken (the case the check is for)
+    ratio = imageops.TIP_LINE_SWITCH_RATIO
+    try:
+        imageops.TIP_LINE_SWITCH_RATIO = float("inf")
+        unchecked, _, _ = imageops.contrast_gray(image, tip, return_level=True)
+    finally:
+        imageops.TIP_LINE_SWITCH_RATIO = ratio
+    assert unchecked[50, 63] > unchecked[20, 120] + 0.05
