@@ -239,6 +239,18 @@ def ordered_chain(
     starts = np.flatnonzero(np.concatenate([[True], left_index[1:] != left_index[:-1]]))
     stops = np.concatenate([starts[1:], [n]])
     for start, stop in zip(starts, stops):
+        if stop - start == 1 and start > 0:
+            # one candidate at this left point (the common case): the same arithmetic on 1-D
+            # arrays, in half the numpy calls
+            allowed = max_disparity_step + max_disparity_slope * (left_arc[start] - left_arc[:start])
+            change = np.abs(disparity[start] - disparity[:start])
+            feasible = (right_arc[:start] < right_arc[start]) & (change <= allowed)
+            through = np.where(feasible, best[:start] - change / allowed, -np.inf)
+            j = int(np.argmax(through))
+            extend = through[j] > 0.0
+            best[start] = (through[j] if extend else 0.0) + reward - cost[start]
+            back[start] = j if extend else -1
+            continue
         here = slice(start, stop)
         value = np.zeros(stop - start)  # a chain may start here
         arg = np.full(stop - start, -1, dtype=np.intp)
