@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -45,6 +46,18 @@ class MarchingSolver(Solver):
 
     scheme: ClassVar[str]
 
+    def __init__(self, params: Params | None = None) -> None:
+        super().__init__(params)
+        self._buffers = threading.local()
+
+    def _speed_buffer(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A float64 array of ``shape`` for the speed 1 / P̃, kept between runs (one per thread:
+        the two views march at once), so a pair does not write a fresh whole-image array."""
+        buffer = getattr(self._buffers, "speed", None)
+        if buffer is None or buffer.shape != shape:
+            buffer = self._buffers.speed = np.empty(shape, np.float64)
+        return buffer
+
     def marching_options(self) -> dict[str, Any]:
         """The keyword arguments of `arrival_time` that the subclass's params select."""
         return {"order": self.params.order}  # type: ignore[attr-defined]
@@ -58,7 +71,7 @@ class MarchingSolver(Solver):
             raise ValueError(
                 "potential must be a non-empty 2-D array, finite and > 0 (speed = 1 / potential)"
             )
-        speed = 1.0 / potential
+        speed = np.divide(1.0, potential, out=self._speed_buffer(potential.shape))
         source = np.asarray(inputs["source"], dtype=np.float64)
         stop_mask = None
         if p.stop == "mask-component":

@@ -170,3 +170,25 @@ def test_source_component_snaps_to_the_nearest_component():
     assert source_component(mask, np.array([30.0, 20.0]), dilation_px=1, snap_radius_px=5) is None
     assert source_component(None, np.array([1.0, 1.0])) is None
     assert source_component(np.zeros((40, 60), bool), np.array([1.0, 1.0])) is None
+
+
+@pytest.mark.parametrize("plugin", PLUGINS)
+def test_runs_again_and_on_two_threads_as_the_pure_function(plugin):
+    from concurrent.futures import ThreadPoolExecutor
+
+    solver = plugin(plugin.Params(stop="none"))
+    potential, mask, tip = _thread_scene()
+    expected = arrival_time(1.0 / potential, tip, scheme=solver.scheme, **solver.marching_options())
+    small = potential[:60, :90].copy()
+    expected_small = arrival_time(1.0 / small, tip, scheme=solver.scheme, **solver.marching_options())
+
+    def run(field):
+        return solver.run({"potential": field, "source": tip, "mask": mask}, _ctx()[0])["time"]
+
+    first, other_shape, again = run(potential), run(small), run(potential)
+    assert np.array_equal(first, expected) and np.array_equal(again, expected)
+    assert np.array_equal(other_shape, expected_small)
+    with ThreadPoolExecutor(2) as pool:  # the two views march at once
+        results = list(pool.map(run, [potential, small] * 4))
+    for i, time in enumerate(results):
+        assert np.array_equal(time, expected if i % 2 == 0 else expected_small)
