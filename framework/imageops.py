@@ -16,10 +16,11 @@ IMAGE_TAIL_PERCENTILES = (1.0, 99.0)
 # offset (px) a line's crossing of a circle is compared with, how far apart (degrees) two
 # crossings must lie to be two lines, and how much more line-like than the first choice the
 # other polarity must look to replace it.
-TIP_LINE_RADII = (6.0, 9.0, 12.0, 15.0, 18.0)
+TIP_LINE_RADII = (10.0, 14.0, 18.0, 22.0, 26.0, 30.0)
 TIP_LINE_LATERAL_PX = 3.0
 TIP_LINE_APART_DEG = 60.0
 TIP_LINE_SWITCH_RATIO = 4.0
+TIP_RING_SHARE_PCT = 3.0  # the thread's crossing of the ring: a few % of its pixels
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -211,7 +212,7 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     background = np.median(ring, axis=0)
     far = np.linalg.norm(disc - background, axis=1)
     thread = disc[far >= np.percentile(far, 75.0)].mean(axis=0)
-    thread = _checked_colour(colour, tip, disc, background, thread)
+    thread = _checked_colour(colour, tip, disc, ring, background, thread)
     direction = (thread - background).astype(np.float64)
     if np.abs(direction).sum() < 1e-4:  # no colour difference to use
         gray = to_gray(image)
@@ -225,21 +226,29 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     return np.ascontiguousarray(gray, dtype=np.float32), "bright", level
 
 
-def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, background: np.ndarray,
-                    thread: np.ndarray) -> np.ndarray:
+def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, ring: np.ndarray,
+                    background: np.ndarray, thread: np.ndarray) -> np.ndarray:
     """The thread's colour at the tip, ``thread`` (the disc's farthest from the background), or
-    the disc's extreme on the other side of the background's brightness where that colour
-    makes a line ending at the tip `TIP_LINE_SWITCH_RATIO` times as clearly (`tip_line_score`
-    on the image projected onto each colour's direction from the background): a white
-    highlight or a dark crease at the tip can lie farther from the background than the thread."""
+    an extreme on the other side of the background's brightness — of the disc, or of the disc and
+    the ring together (where the tip lies in a highlight, the thread's own colour shows only where
+    it leaves it) — where that colour makes a line ending at the tip `TIP_LINE_SWITCH_RATIO` times
+    as clearly (`tip_line_score` on the image projected onto each colour's direction from the
+    background): a white highlight or a dark crease at the tip can lie farther from the
+    background than the thread."""
     luma_weights = np.array([0.114, 0.587, 0.299])  # BGR, as to_gray
-    luma = disc @ luma_weights
     brighter = float((thread - background) @ luma_weights) > 0
-    low, high = np.percentile(luma, TIP_DISC_PERCENTILES)
-    other = disc[luma <= low].mean(axis=0) if brighter else disc[luma >= high].mean(axis=0)
-    first, second = thread - background, other - background
-    if (float(second @ luma_weights) > 0) == brighter or not np.abs(second).sum() > 1e-4:
-        return thread  # not the other side of the background: no other polarity to weigh
+    others = []
+    for pixels, share in ((disc, TIP_DISC_PERCENTILES[0]), (np.concatenate([disc, ring]), TIP_RING_SHARE_PCT)):
+        luma = pixels @ luma_weights
+        if brighter:
+            other = pixels[luma <= np.percentile(luma, share)].mean(axis=0)
+        else:
+            other = pixels[luma >= np.percentile(luma, 100.0 - share)].mean(axis=0)
+        second = other - background
+        if (float(second @ luma_weights) > 0) != brighter and np.abs(second).sum() > 1e-4:
+            others.append(other)  # the other side of the background: another polarity to weigh
+    if not others:
+        return thread
 
     def score(direction: np.ndarray) -> float:
         unit = (direction / np.linalg.norm(direction)).astype(np.float32)
@@ -250,7 +259,9 @@ def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, backg
         gray = cv2.transform(np.ascontiguousarray(crop), unit.reshape(1, 3)).reshape(crop.shape[:2])
         return tip_line_score(gray, np.array([x - x0, y - y0]))
 
-    return other if score(second) > TIP_LINE_SWITCH_RATIO * max(score(first), 0.0) else thread
+    scores = [score(other - background) for other in others]
+    best = int(np.argmax(scores))
+    return others[best] if scores[best] > TIP_LINE_SWITCH_RATIO * max(score(thread - background), 0.0) else thread
 
 
 # The neighbourhood a thread is compared with, for a polarity per pixel: wide enough that the

@@ -223,3 +223,24 @@ def test_contrast_gray_takes_the_threads_colour_not_a_highlight_at_the_tip():
     finally:
         imageops.TIP_LINE_SWITCH_RATIO = ratio
     assert unchecked[50, 63] > unchecked[20, 120] + 0.05
+
+
+def test_contrast_gray_finds_the_thread_leaving_a_highlight_round_its_tip():
+    # the tip lies inside a white highlight (drawn over the thread): the disc round the tip shows
+    # no thread at all, the thread's colour shows only where it leaves the highlight (the ring)
+    from suturekit.framework import imageops
+
+    height, width = 120, 160
+    image = np.empty((height, width, 3), np.float32)
+    image[:] = (0.42, 0.41, 0.99)  # BGR red tissue
+    thread = _segment((height, width), (60, 60), (150, 110), 3)[..., None]
+    image = image * (1 - thread) + np.array([0.30, 0.33, 0.40], np.float32) * thread
+    blob = np.zeros((height, width), np.float32)
+    cv2.circle(blob, (60, 60), 8, 1.0, -1)
+    blob = cv2.GaussianBlur(blob, (0, 0), 1.5)[..., None]
+    image = image * (1 - blob) + np.array([0.94, 0.98, 0.99], np.float32) * blob
+    image = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+    gray, polarity = imageops.contrast_gray(image, np.array([60.0, 60.0]))
+    assert polarity == "bright"
+    assert gray[85, 110] > gray[20, 120] + 0.05  # the thread, far from the highlight, is the bright side
+    assert gray[60, 60] <= gray[20, 120] + 0.02  # the highlight is not
