@@ -23,6 +23,16 @@ TIP_LINE_SWITCH_RATIO = 4.0
 TIP_RING_SHARE_PCT = 3.0  # the thread's crossing of the ring: a few % of its pixels
 
 
+def check_box(box, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """``box`` (x0, y0, x1, y1; x1 and y1 exclusive) as ints, checked to be non-empty and inside
+    an image of ``shape`` (H, W, ...); ValueError otherwise."""
+    x0, y0, x1, y1 = (int(v) for v in box)
+    height, width = shape[:2]
+    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+        raise ValueError(f"box {box} is empty or not inside the {width}x{height} image")
+    return x0, y0, x1, y1
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
     """The image as float32 HxW grey in [0, 1].
 

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .imageops import check_box
+
 FORMS = ("boundary", "ridge")
 DEFAULT_S = 10.0
 DEFAULT_XI = 0.1
@@ -70,7 +72,7 @@ def potential_image(
             t = _outside_zeroed(t, box)
         return _cost(gradient_magnitude(_clipped(t)), s, xi, w)
     height, width = t.shape
-    x0, y0, x1, y1 = (0, 0, width, height) if box is None else _checked_box(box, t.shape)
+    x0, y0, x1, y1 = (0, 0, width, height) if box is None else check_box(box, t.shape)
     out = np.empty(t.shape, np.float64)
     if box is not None:  # T = 0 around the box
         background = _cost(np.zeros((1, 1)), s, xi, w)[0, 0]
@@ -107,16 +109,8 @@ def _cost(feature: np.ndarray, s: float, xi: float, w: float) -> np.ndarray:
     return base
 
 
-def _checked_box(box: tuple[int, int, int, int], shape: tuple[int, ...]) -> tuple[int, int, int, int]:
-    x0, y0, x1, y1 = (int(v) for v in box)
-    height, width = shape
-    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
-        raise ValueError(f"box {box} is empty or not inside the {width}x{height} image")
-    return x0, y0, x1, y1
-
-
 def _outside_zeroed(response: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
-    x0, y0, x1, y1 = _checked_box(box, response.shape)
+    x0, y0, x1, y1 = check_box(box, response.shape)
     out = np.zeros(response.shape, np.float64)
     out[y0:y1, x0:x1] = response[y0:y1, x0:x1]
     return out

@@ -34,7 +34,7 @@ from typing import Annotated
 import cv2
 import numpy as np
 from pydantic import Field
-from suturekit.framework.imageops import to_gray
+from suturekit.framework.imageops import check_box, to_gray
 from suturekit.framework.plugin import FilterParams
 
 POLARITIES = ("dark", "bright")
@@ -175,9 +175,7 @@ def filter_window(box: Box, shape: tuple[int, int], sigmas: Iterable[float]) -> 
     which keeps the image's own alignment), so that inside the box the result is the whole
     image's, bit for bit (see the module docstring)."""
     height, width = shape
-    x0, y0, x1, y1 = (int(v) for v in box)
-    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
-        raise ValueError(f"box {box} is empty or not inside the {width}x{height} image")
+    x0, y0, x1, y1 = check_box(box, shape)
     reach = max(support_radius(s) for s in sigmas)
     left = max(0, x0 - reach) // SIMD_COLUMNS * SIMD_COLUMNS
     right = left + -(-(min(width, x1 + reach) - left) // SIMD_COLUMNS) * SIMD_COLUMNS
