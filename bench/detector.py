@@ -62,8 +62,6 @@ def view_proposals(data: str | Path, detector: LSTMDetector):
     """Per view of each scene in ``data``: (scene folder, view, truth dict, the view's original
     image size, the detector's candidates (N, 3) in original pixels), each view on its own (no
     stereo step). ``detector`` is run without the refiner for the LSTM's proposals."""
-    from suturekit.framework.io import read_json
-
     for scene in sorted(p for p in Path(data).iterdir() if (p / "truth.json").is_file()):
         truth = read_json(scene / "truth.json", "truth.json")
         rect = Rectification.from_calibration(load_calibration(scene / "stereo.yml"))
@@ -105,7 +103,6 @@ def proposer(detector: LSTMDetector) -> LSTMDetector:
 def failures(data: str | Path, detector: LSTMDetector) -> tuple[dict[str, dict[str, int]], list[str]]:
     """Each view's `classify_view` class: the counts per scenario (and overall) and a line per
     failing view (scene, view, class, the chosen tip's error)."""
-    from suturekit.framework.detection import evaluate_detector
     from suturekit.plugins.detectors.diagnosis import FAILURE_CLASSES, classify_view
 
     rows = evaluate_detector(data, detector)["rows"]
@@ -151,10 +148,8 @@ def main() -> None:
 
         generate_dataset(args.data, args.generate, args.seed, progress=True)
     if args.proposal_recall:
-        given = LSTMDetector.Params(**_params(parser, args.param))
-        detector = LSTMDetector(LSTMDetector.Params(model=args.model, threads=args.threads, refine=False, crop_to_valid=not args.no_crop,
-                                                    threshold=given.proposal_threshold, max_candidates=given.proposals,
-                                                    nms_radius_px=given.nms_radius_px))
+        given = LSTMDetector.Params(model=args.model, threads=args.threads, crop_to_valid=not args.no_crop, **_params(parser, args.param))
+        detector = proposer(LSTMDetector(given))
         print(f"proposals of {detector.model_path}: decoded down to {given.proposal_threshold}, at most {given.proposals}, data {args.data}")
         print(f"{'scenario':<16}{'views':>7}{'tip proposed':>14}{'median nearest px':>19}")
         for name, s in proposal_recall(args.data, detector).items():
