@@ -47,6 +47,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace py = pybind11;
@@ -519,6 +520,137 @@ py::tuple march(SpeedArray speed, SourceArray sources, int scheme, int order, in
   return py::make_tuple(time, stats.frozen, stats.heap_peak);
 }
 
+
+// ------------------------------------------------------------------------------------------------
+// Walks down an arrival map (suturekit.plugins.tracers._walk): the per-step loops of the tracers'
+// back propagation and steepest descent, here so that they cost microseconds, not a Python loop's
+// milliseconds, and run with the GIL released (the other view's thread traces meanwhile). Each is
+// the Python rule step for step — the same comparisons in the same order, so the same path; NaN
+// compares false as in Python.
+
+// any strides (a tracer walks a window cut from the whole map): read in place, not copied
+using TimeArray = py::array_t<double, py::array::forcecast>;
+using OffsetArray = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
+
+// The walk's pixels as an (N, 2) int64 array of (x, y).
+py::array_t<int64_t> as_path(const std::vector<int64_t>& xs, const std::vector<int64_t>& ys) {
+  py::array_t<int64_t> out({static_cast<py::ssize_t>(xs.size()), static_cast<py::ssize_t>(2)});
+  auto o = out.mutable_unchecked<2>();
+  for (size_t i = 0; i < xs.size(); ++i) {
+    o(i, 0) = xs[i];
+    o(i, 1) = ys[i];
+  }
+  return out;
+}
+
+// Back propagation (Algorithm 2 lines 13-15) from (x, y): while no pixel of the (2 step + 1)^2
+// square around the current one has M <= 0, step to the non-frozen ring pixel (``ring``, (K, 2)
+// dx, dy in the walk's order) with the smallest M (the first of equals), then freeze the square.
+// Returns (path (N, 2) int64, start to the last point, reached): reached when a square held
+// M <= 0 (its first smallest pixel, NaN as inf, is the path's last point).
+py::tuple ring_walk(TimeArray time, int64_t x, int64_t y, int64_t step, OffsetArray ring,
+                    int64_t max_steps) {
+  if (time.ndim() != 2) throw std::invalid_argument("time must be a 2-D array");
+  if (ring.ndim() != 2 || ring.shape(1) != 2) throw std::invalid_argument("ring must be (K, 2)");
+  const int64_t h = time.shape(0), w = time.shape(1);
+  if (x < 0 || y < 0 || x >= w || y >= h) throw std::invalid_argument("start outside the map");
+  if (step < 1) throw std::invalid_argument("step must be at least 1");
+  const auto m = time.unchecked<2>();
+  std::vector<std::pair<int64_t, int64_t>> offsets;
+  auto r = ring.unchecked<2>();
+  for (py::ssize_t i = 0; i < ring.shape(0); ++i) offsets.emplace_back(r(i, 0), r(i, 1));
+  std::vector<int64_t> xs{x}, ys{y};
+  bool reached = m(y, x) <= 0.0;
+  {
+    py::gil_scoped_release release;
+    std::vector<uint8_t> frozen(static_cast<size_t>(h * w), 0);
+    frozen[y * w + x] = 1;
+    for (int64_t s = 0; s < max_steps && !reached; ++s) {
+      const int64_t x0 = std::max<int64_t>(x - step, 0), x1 = std::min<int64_t>(x + step + 1, w);
+      const int64_t y0 = std::max<int64_t>(y - step, 0), y1 = std::min<int64_t>(y + step + 1, h);
+      // numpy's argmin over the square with NaN as inf: the first smallest, row by row
+      int64_t kx = x0, ky = y0;
+      double smallest = std::isnan(m(ky, kx)) ? kInf : m(ky, kx);
+      for (int64_t qy = y0; qy < y1; ++qy)
+        for (int64_t qx = x0; qx < x1; ++qx) {
+          const double v = std::isnan(m(qy, qx)) ? kInf : m(qy, qx);
+          if (v < smallest) {
+            smallest = v;
+            kx = qx;
+            ky = qy;
+          }
+        }
+      if (m(ky, kx) <= 0.0) {  // the source is within reach: M(p_t) = 0
+        xs.push_back(kx);
+        ys.push_back(ky);
+        reached = true;
+        break;
+      }
+      double best = kInf;
+      int64_t bx = -1, by = -1;
+      for (const auto& [dx, dy] : offsets) {
+        const int64_t nx = x + dx, ny = y + dy;
+        if (nx >= 0 && nx < w && ny >= 0 && ny < h && !frozen[ny * w + nx] && m(ny, nx) < best) {
+          best = m(ny, nx);
+          bx = nx;
+          by = ny;
+        }
+      }
+      for (int64_t qy = y0; qy < y1; ++qy)
+        std::fill(frozen.begin() + qy * w + x0, frozen.begin() + qy * w + x1, 1);
+      if (bx < 0) break;
+      x = bx;
+      y = by;
+      xs.push_back(x);
+      ys.push_back(y);
+    }
+  }
+  return py::make_tuple(as_path(xs, ys), reached);
+}
+
+// Discrete steepest descent from (x, y): to the 8-neighbour (in the order +x, then round
+// counter-clockwise in image rows) with the steepest fall (M(p) - M(n)) / |p - n| (> 0, the
+// first of equals), until M <= 0 or no neighbour is lower (at most H * W steps). Returns the
+// path (N, 2) int64, start first.
+py::array_t<int64_t> descent_walk(TimeArray time, int64_t x, int64_t y) {
+  if (time.ndim() != 2) throw std::invalid_argument("time must be a 2-D array");
+  const int64_t h = time.shape(0), w = time.shape(1);
+  if (x < 0 || y < 0 || x >= w || y >= h) throw std::invalid_argument("start outside the map");
+  static constexpr int64_t kDx[8] = {1, 1, 0, -1, -1, -1, 0, 1};
+  static constexpr int64_t kDy[8] = {0, 1, 1, 1, 0, -1, -1, -1};
+  const double diagonal = std::hypot(1.0, 1.0);
+  const auto m = time.unchecked<2>();
+  std::vector<int64_t> xs{x}, ys{y};
+  {
+    py::gil_scoped_release release;
+    double current = m(y, x);
+    for (int64_t s = 0; s < h * w && !(current <= 0.0); ++s) {
+      double best_slope = 0.0, bt = current;
+      int64_t bx = -1, by = -1;
+      for (int k = 0; k < 8; ++k) {
+        const int64_t nx = x + kDx[k], ny = y + kDy[k];
+        if (nx >= 0 && nx < w && ny >= 0 && ny < h) {
+          const double there = m(ny, nx);
+          const double slope = (current - there) / (kDx[k] != 0 && kDy[k] != 0 ? diagonal : 1.0);
+          if (slope > best_slope) {  // strictly downhill; NaN compares false
+            best_slope = slope;
+            bx = nx;
+            by = ny;
+            bt = there;
+          }
+        }
+      }
+      if (bx < 0) break;
+      x = bx;
+      y = by;
+      current = bt;
+      xs.push_back(x);
+      ys.push_back(y);
+    }
+  }
+  return as_path(xs, ys);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_fmm, m) {
@@ -534,4 +666,14 @@ source_radius: the (2 r + 1)^2 block around each source is seeded with straight-
 stop_mask: HxW uint8 or None (stop once every nonzero pixel is frozen); max_time: stop once the
 next time exceeds it (inf for no limit). Returns (time, frozen_count, heap_peak); pixels never
 frozen are inf. The GIL is released while marching.)doc");
+
+  m.def("ring_walk", &ring_walk, py::arg("time"), py::arg("x"), py::arg("y"), py::arg("step"),
+        py::arg("ring"), py::arg("max_steps"),
+        R"doc(Back propagation's loop (see tracers._walk.back_propagation): from (x, y), step to the
+quickest non-frozen pixel of ``ring`` ((K, 2) int64 dx, dy, in order) and freeze the
+(2 step + 1)^2 square, until a square holds M <= 0. Returns (path (N, 2) int64 from the start,
+reached). The GIL is released while walking.)doc");
+  m.def("descent_walk", &descent_walk, py::arg("time"), py::arg("x"), py::arg("y"),
+        R"doc(Steepest descent's loop (see tracers._walk.descent_path): the path (N, 2) int64 from
+(x, y) down to M <= 0 or a pixel with no lower 8-neighbour. The GIL is released while walking.)doc");
 }

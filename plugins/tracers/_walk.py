@@ -3,7 +3,9 @@ Fig. 4-5) and a plain discrete steepest descent.
 
 Points are integer pixels (x, y), x the column and y the row. Pixels whose arrival time is not
 finite (the front never got there, or early stopping left them out) are never stepped on. The
-loops run over the steps of the path (a few thousand at most), never over the image.
+loops run over the steps of the path (a few thousand at most), never over the image; those of the
+back propagation and the steepest descent, run for every candidate end, are the solver extension's
+(``_fmm.ring_walk``, ``_fmm.descent_walk``: the same steps, with the GIL released).
 
 The paper's walk steps to one of the 8 neighbours and then freezes that 3x3 neighbourhood. The
 walks here take a ``step`` radius r: the candidates are the pixels on the square ring at
@@ -20,6 +22,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+
+from ..solvers import _fmm
 
 # (dx, dy) of the 8 neighbours, and the length of each step (for the steepest descent).
 _OFFSETS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
@@ -73,6 +77,14 @@ def _quickest_on_ring(
             if t < best:  # NaN and inf never win
                 best, bx, by = t, nx, ny
     return float(best), bx, by
+
+
+@lru_cache(maxsize=32)
+def _ring_array(radius: int) -> np.ndarray:
+    """`ring_offsets` as a (K, 2) int64 array (for the extension's walk)."""
+    array = np.array(ring_offsets(radius), dtype=np.int64).reshape(-1, 2)
+    array.setflags(write=False)
+    return array
 
 
 @lru_cache(maxsize=32)
@@ -337,37 +349,14 @@ def back_propagation(
     x, y = pixel_of(end, (h, w))
     if not np.isfinite(time[y, x]):
         raise ValueError(f"the end ({x}, {y}) was never reached by the front")
-    ring = ring_offsets(int(step))
     if max_steps is None:
         max_steps = 4 * (h + w) + 1000
-    frozen = np.zeros((h, w), dtype=bool)
-    frozen[y, x] = True
-    xs, ys = [x], [y]
-    reached = time[y, x] <= 0
-    for _ in range(max_steps):
-        if reached:
-            break
-        x0, x1, y0, y1 = max(x - step, 0), min(x + step + 1, w), max(y - step, 0), min(y + step + 1, h)
-        square = time[y0:y1, x0:x1]
-        k = int(np.argmin(np.where(np.isnan(square), np.inf, square)))
-        if square.flat[k] <= 0:  # the source is within reach: M(p_t) = 0
-            sy, sx = divmod(k, x1 - x0)
-            xs.append(sx + x0)
-            ys.append(sy + y0)
-            reached = True
-            break
-        _, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
-        frozen[y0:y1, x0:x1] = True
-        if bx < 0:
-            break
-        x, y = bx, by
-        xs.append(x)
-        ys.append(y)
+    # the loop is the extension's (the same steps, without Python's cost per step)
+    walk, reached = _fmm.ring_walk(time, x, y, int(step), _ring_array(int(step)), int(max_steps))
     if not reached:
         if not fallback:
             raise ValueError("back propagation did not reach the source (arrival time 0)")
         return descent_path(time, end)
-    walk = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
     return join_pixels(walk[::-1])
 
 
@@ -384,26 +373,7 @@ def descent_path(time: np.ndarray, start: np.ndarray | tuple[float, float]) -> n
     x, y = pixel_of(start, (h, w))
     if not np.isfinite(time[y, x]):
         raise ValueError(f"the start ({x}, {y}) was never reached by the front")
-    xs, ys = [x], [y]
-    current = float(time[y, x])
-    for _ in range(h * w):
-        if current <= 0:
-            break
-        best_slope, bx, by, bt = 0.0, -1, -1, current
-        for (dx, dy), length in zip(_OFFSETS, _STEP_LENGTH):
-            nx, ny = x + dx, y + dy
-            if 0 <= nx < w and 0 <= ny < h:
-                t = time[ny, nx]
-                slope = (current - t) / length
-                if slope > best_slope:  # strictly downhill; NaN compares False
-                    best_slope, bx, by, bt = slope, nx, ny, float(t)
-        if bx < 0:
-            break
-        x, y, current = bx, by, bt
-        xs.append(x)
-        ys.append(y)
-    path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
-    return path[::-1].copy()
+    return _fmm.descent_walk(time, x, y)[::-1].copy()  # the loop is the extension's
 
 
 def arrival_slope(time: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
