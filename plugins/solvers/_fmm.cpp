@@ -651,6 +651,228 @@ py::array_t<int64_t> descent_walk(TimeArray time, int64_t x, int64_t y) {
   return as_path(xs, ys);
 }
 
+// The median of the last ``count`` values (all of them when fewer), as tracers._walk._median
+// computes it.
+double median_of_last(const std::vector<double>& values, size_t count) {
+  const size_t n = std::min(count, values.size());
+  std::vector<double> ordered(values.end() - static_cast<std::ptrdiff_t>(n), values.end());
+  std::sort(ordered.begin(), ordered.end());
+  return n % 2 ? ordered[n / 2] : 0.5 * (ordered[n / 2 - 1] + ordered[n / 2]);
+}
+
+// numpy's argmax: the first largest value, or the first NaN.
+size_t first_argmax(const std::vector<double>& values) {
+  size_t k = 0;
+  if (std::isnan(values[0])) return 0;
+  for (size_t i = 1; i < values.size(); ++i) {
+    if (std::isnan(values[i])) return i;
+    if (values[i] > values[k]) k = i;
+  }
+  return k;
+}
+
+struct FrontWalk {
+  std::vector<int64_t> xs, ys;
+  int64_t turning = -1;  // -1: not set by a stop
+  int reason = 0;        // 0 max-steps, 1 turning, 2 left-thread, 3 dead-end
+  double ridge_level = std::numeric_limits<double>::quiet_NaN();
+};
+
+// Front propagation's loop (tracers._walk.front_propagation, eq. 22, Fig. 4-5), step for step:
+// the quickest non-frozen ring pixel, or with ties the strongest (and straightest) among the
+// near-quickest (`_step_on_ring`); the χ stop, the off-thread stop. R: the response's type.
+// Scores are response + weight * (ux h_x + uy h_y), evaluated in numpy's order (x86-64 has no
+// fused multiply-add without -mfma, so the rounding is numpy's).
+template <typename R>
+FrontWalk front_walk_core(const py::detail::unchecked_reference<double, 2>& t,
+                          const R* response, py::ssize_t rs0, py::ssize_t rs1,
+                          const py::detail::unchecked_reference<bool, 2>* thread, int64_t x,
+                          int64_t y, int64_t chi, int64_t step,
+                          const std::vector<std::pair<int64_t, int64_t>>& ring,
+                          const std::vector<double>& ux, const std::vector<double>& uy,
+                          int64_t max_off_thread, double tie, double on_level, int64_t first_x,
+                          int64_t first_y, double straightness, int64_t max_steps) {
+  const int64_t h = t.shape(0), w = t.shape(1);
+  auto resp = [&](int64_t yy, int64_t xx) {
+    return static_cast<double>(
+        *reinterpret_cast<const R*>(reinterpret_cast<const char*>(response) + yy * rs0 + xx * rs1));
+  };
+  FrontWalk out;
+  std::vector<uint8_t> frozen(static_cast<size_t>(h * w), 0);
+  frozen[y * w + x] = 1;
+  out.xs.push_back(x);
+  out.ys.push_back(y);
+  std::vector<double> sorted_times{t(y, x)};
+  int64_t last_on_thread = 0, off_run = 0;
+  const bool ties = response != nullptr && tie > 0;
+  const bool use_level = response != nullptr && on_level > 0;
+  std::vector<double> increases, ridge_values, score;
+  std::vector<int64_t> cand_x, cand_y;
+  std::vector<double> cand_t, cand_ux, cand_uy;
+  for (int64_t k = 0; k < max_steps; ++k) {
+    double best = kInf;
+    int64_t bx = -1, by = -1;
+    if (k == 0 && first_x >= 0) {
+      bx = first_x;
+      by = first_y;
+      best = t(by, bx);
+    } else if (ties && !increases.empty()) {
+      const double window = tie * median_of_last(increases, 16);
+      bool has_heading = false;
+      double hx = 0.0, hy = 0.0;
+      if (straightness > 0 && out.xs.size() >= 2) {
+        const size_t back = out.xs.size() >= 4 ? out.xs.size() - 4 : 0;
+        const int64_t ix = x - out.xs[back], iy = y - out.ys[back];
+        const double norm = std::hypot(static_cast<double>(ix), static_cast<double>(iy));
+        if (norm > 0) {
+          has_heading = true;
+          hx = ix / norm;
+          hy = iy / norm;
+        }
+      }
+      const double weight =
+          straightness * (ridge_values.empty() ? 1.0 : median_of_last(ridge_values, 32));
+      cand_x.clear(), cand_y.clear(), cand_t.clear(), cand_ux.clear(), cand_uy.clear();
+      for (size_t i = 0; i < ring.size(); ++i) {
+        const int64_t nx = x + ring[i].first, ny = y + ring[i].second;
+        if (nx >= 0 && nx < w && ny >= 0 && ny < h) {
+          cand_x.push_back(nx), cand_y.push_back(ny), cand_t.push_back(t(ny, nx));
+          cand_ux.push_back(ux[i]), cand_uy.push_back(uy[i]);
+        }
+      }
+      double quickest = kInf;
+      bool any = false;
+      for (size_t i = 0; i < cand_x.size(); ++i)
+        if (!frozen[cand_y[i] * w + cand_x[i]] && cand_t[i] < kInf) {
+          any = true;
+          quickest = std::min(quickest, cand_t[i]);
+        }
+      if (any) {
+        const double here = t(y, x);
+        const double limit = (here > quickest ? here : quickest) + window;
+        score.assign(cand_x.size(), -kInf);
+        for (size_t i = 0; i < cand_x.size(); ++i) {
+          const bool ok = !frozen[cand_y[i] * w + cand_x[i]] && cand_t[i] < kInf && cand_t[i] <= limit;
+          if (!ok) continue;
+          double s = resp(cand_y[i], cand_x[i]);
+          if (has_heading && weight > 0) s = s + weight * (cand_ux[i] * hx + cand_uy[i] * hy);
+          score[i] = s;
+        }
+        const size_t pick = first_argmax(score);
+        best = cand_t[pick];
+        bx = cand_x[pick];
+        by = cand_y[pick];
+      }
+    } else {
+      for (const auto& [dx, dy] : ring) {
+        const int64_t nx = x + dx, ny = y + dy;
+        if (nx >= 0 && nx < w && ny >= 0 && ny < h && !frozen[ny * w + nx] && t(ny, nx) < best) {
+          best = t(ny, nx);
+          bx = nx;
+          by = ny;
+        }
+      }
+    }
+    if (best > sorted_times[0] && bx >= 0 && best - t(y, x) > 0) increases.push_back(best - t(y, x));
+    for (int64_t qy = std::max<int64_t>(y - step, 0); qy < std::min<int64_t>(y + step + 1, h); ++qy)
+      for (int64_t qx = std::max<int64_t>(x - step, 0); qx < std::min<int64_t>(x + step + 1, w); ++qx)
+        frozen[qy * w + qx] = 1;
+    if (bx < 0) {
+      out.reason = 3;
+      break;
+    }
+    x = bx;
+    y = by;
+    out.xs.push_back(x);
+    out.ys.push_back(y);
+    const auto above = std::upper_bound(sorted_times.begin(), sorted_times.end(), best);
+    const int64_t larger = sorted_times.end() - above;
+    sorted_times.insert(above, best);
+    if (larger >= chi) {
+      out.reason = 1;
+      out.turning = static_cast<int64_t>(out.xs.size()) - 1;
+      break;
+    }
+    if (thread != nullptr) {
+      bool on = (*thread)(y, x);
+      if (on && use_level) {
+        const double r = resp(y, x);
+        if (!ridge_values.empty()) on = r >= on_level * median_of_last(ridge_values, 32);
+        if (on) ridge_values.push_back(r);
+      }
+      if (on) {
+        last_on_thread = static_cast<int64_t>(out.xs.size()) - 1;
+        off_run = 0;
+      } else if (++off_run > max_off_thread) {
+        out.reason = 2;
+        out.turning = last_on_thread;
+        break;
+      }
+    }
+  }
+  if (out.turning < 0)
+    out.turning = thread != nullptr ? last_on_thread : static_cast<int64_t>(out.xs.size()) - 1;
+  if (!ridge_values.empty()) out.ridge_level = median_of_last(ridge_values, 32);
+  return out;
+}
+
+// Front propagation's loop (see tracers._walk.front_propagation). ``ring``: (K, 2) int64 dx, dy
+// in the walk's order; ``ux``, ``uy``: the ring's unit directions; ``thread``: HxW bool or None;
+// ``response``: HxW float32 or float64, or None; ``first``: (x, y) of the first step or (-1, -1).
+// Returns (path (N, 2) int64, turning index, reason code, ridge level).
+py::tuple front_walk(TimeArray time, int64_t x, int64_t y, int64_t chi, int64_t step,
+                     OffsetArray ring, py::array_t<double, py::array::forcecast> ux,
+                     py::array_t<double, py::array::forcecast> uy,
+                     std::optional<py::array_t<bool>> thread, int64_t max_off_thread,
+                     std::optional<py::array> response, double tie, double on_level,
+                     int64_t first_x, int64_t first_y, double straightness, int64_t max_steps) {
+  if (time.ndim() != 2) throw std::invalid_argument("time must be a 2-D array");
+  const int64_t h = time.shape(0), w = time.shape(1);
+  if (x < 0 || y < 0 || x >= w || y >= h) throw std::invalid_argument("start outside the map");
+  if (first_x >= w || first_y >= h || (first_x >= 0) != (first_y >= 0))
+    throw std::invalid_argument("first step outside the map");
+  if (step < 1) throw std::invalid_argument("step must be at least 1");
+  if (ring.ndim() != 2 || ring.shape(1) != 2 || ux.size() != ring.shape(0) || uy.size() != ring.shape(0))
+    throw std::invalid_argument("ring must be (K, 2) with K unit directions");
+  std::vector<std::pair<int64_t, int64_t>> offsets;
+  auto r = ring.unchecked<2>();
+  for (py::ssize_t i = 0; i < ring.shape(0); ++i) offsets.emplace_back(r(i, 0), r(i, 1));
+  const std::vector<double> ux_v(ux.data(), ux.data() + ux.size()), uy_v(uy.data(), uy.data() + uy.size());
+  auto check_shape = [&](const py::array& a, const char* what) {
+    if (a.ndim() != 2 || a.shape(0) != h || a.shape(1) != w)
+      throw std::invalid_argument(std::string(what) + " must have the shape of time");
+  };
+  std::optional<py::detail::unchecked_reference<bool, 2>> mask;
+  if (thread) {
+    check_shape(*thread, "thread");
+    mask.emplace(thread->unchecked<2>());
+  }
+  py::array resp_array;
+  bool single = false;
+  if (response) {
+    check_shape(*response, "response");
+    single = response->dtype().is(py::dtype::of<float>());
+    resp_array = single ? *response : py::array_t<double, py::array::forcecast>(*response);
+  }
+  const auto t = time.unchecked<2>();
+  FrontWalk walk;
+  {
+    py::gil_scoped_release release;
+    const auto* m = mask ? &*mask : nullptr;
+    const void* data = response ? resp_array.data() : nullptr;
+    const py::ssize_t s0 = response ? resp_array.strides(0) : 0, s1 = response ? resp_array.strides(1) : 0;
+    if (single)
+      walk = front_walk_core<float>(t, static_cast<const float*>(data), s0, s1, m, x, y, chi, step, offsets,
+                                    ux_v, uy_v, max_off_thread, tie, on_level, first_x, first_y,
+                                    straightness, max_steps);
+    else
+      walk = front_walk_core<double>(t, static_cast<const double*>(data), s0, s1, m, x, y, chi, step,
+                                     offsets, ux_v, uy_v, max_off_thread, tie, on_level, first_x,
+                                     first_y, straightness, max_steps);
+  }
+  return py::make_tuple(as_path(walk.xs, walk.ys), walk.turning, walk.reason, walk.ridge_level);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_fmm, m) {
@@ -676,4 +898,11 @@ reached). The GIL is released while walking.)doc");
   m.def("descent_walk", &descent_walk, py::arg("time"), py::arg("x"), py::arg("y"),
         R"doc(Steepest descent's loop (see tracers._walk.descent_path): the path (N, 2) int64 from
 (x, y) down to M <= 0 or a pixel with no lower 8-neighbour. The GIL is released while walking.)doc");
+  m.def("front_walk", &front_walk, py::arg("time"), py::arg("x"), py::arg("y"), py::arg("chi"),
+        py::arg("step"), py::arg("ring"), py::arg("ux"), py::arg("uy"), py::arg("thread"),
+        py::arg("max_off_thread"), py::arg("response"), py::arg("tie"), py::arg("on_level"),
+        py::arg("first_x"), py::arg("first_y"), py::arg("straightness"), py::arg("max_steps"),
+        R"doc(Front propagation's loop (see tracers._walk.front_propagation): returns (path (N, 2)
+int64 from the start, turning index, reason: 0 max-steps, 1 turning, 2 left-thread, 3 dead-end,
+ridge level (NaN without one)). The GIL is released while walking.)doc");
 }

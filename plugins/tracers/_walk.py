@@ -3,9 +3,10 @@ Fig. 4-5) and a plain discrete steepest descent.
 
 Points are integer pixels (x, y), x the column and y the row. Pixels whose arrival time is not
 finite (the front never got there, or early stopping left them out) are never stepped on. The
-loops run over the steps of the path (a few thousand at most), never over the image; those of the
-back propagation and the steepest descent, run for every candidate end, are the solver extension's
-(``_fmm.ring_walk``, ``_fmm.descent_walk``: the same steps, with the GIL released).
+loops run over the steps of the path (a few thousand at most), never over the image, and are the
+solver extension's (``_fmm.front_walk``, ``_fmm.ring_walk``, ``_fmm.descent_walk``): the rules
+below step for step, on the map as float64, with the GIL released (the other view traces
+meanwhile); tests/plugins/tracers/test_walk_native.py holds them as plain Python loops.
 
 The paper's walk steps to one of the 8 neighbours and then freezes that 3x3 neighbourhood. The
 walks here take a ``step`` radius r: the candidates are the pixels on the square ring at
@@ -17,7 +18,6 @@ the walk has to follow the thread.
 """
 from __future__ import annotations
 
-from bisect import bisect_right, insort
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -42,13 +42,6 @@ def pixel_of(point: np.ndarray | tuple[float, float], shape: tuple[int, int]) ->
     return ix, iy
 
 
-def _median(values: list[float]) -> float:
-    """The median of a short list (numpy's costs more than the walk step it is used in)."""
-    ordered = sorted(values)
-    n = len(ordered)
-    return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
-
-
 @lru_cache(maxsize=32)
 def ring_offsets(radius: int) -> tuple[tuple[int, int], ...]:
     """(dx, dy) of the square ring at Chebyshev distance ``radius``, going round from +x."""
@@ -64,21 +57,6 @@ def ring_offsets(radius: int) -> tuple[tuple[int, int], ...]:
     return tuple(ring)
 
 
-def _quickest_on_ring(
-    time: np.ndarray, frozen: np.ndarray, x: int, y: int, ring: tuple[tuple[int, int], ...]
-) -> tuple[float, int, int]:
-    """eq. 22: the non-frozen ring pixel with the smallest arrival time, (inf, -1, -1) if none."""
-    h, w = time.shape
-    best, bx, by = np.inf, -1, -1
-    for dx, dy in ring:
-        nx, ny = x + dx, y + dy
-        if 0 <= nx < w and 0 <= ny < h and not frozen[ny, nx]:
-            t = time[ny, nx]
-            if t < best:  # NaN and inf never win
-                best, bx, by = t, nx, ny
-    return float(best), bx, by
-
-
 @lru_cache(maxsize=32)
 def _ring_array(radius: int) -> np.ndarray:
     """`ring_offsets` as a (K, 2) int64 array (for the extension's walk)."""
@@ -89,45 +67,10 @@ def _ring_array(radius: int) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _ring_arrays(radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The ring's dx, dy and unit directions as arrays (for the vectorised step)."""
+    """The ring's dx, dy and unit directions as arrays (the front walk's straightness term)."""
     ring = np.array(ring_offsets(radius), dtype=np.int64)
     length = np.hypot(ring[:, 0], ring[:, 1])
     return ring[:, 0], ring[:, 1], ring[:, 0] / length, ring[:, 1] / length
-
-
-def _step_on_ring(
-    time: np.ndarray,
-    frozen: np.ndarray,
-    x: int,
-    y: int,
-    radius: int,
-    response: np.ndarray,
-    window: float,
-    heading: tuple[float, float] | None = None,
-    bend_weight: float = 0.0,
-) -> tuple[float, int, int]:
-    """eq. 22 with ties: among the non-frozen ring pixels whose arrival time exceeds the current
-    one (or the smallest, if larger) by at most ``window``, the one with the highest score:
-    ``response`` plus ``bend_weight`` times the cosine between the step and ``heading`` (so a
-    straight continuation beats a sharp turn). Anchored at the current time, a step along the
-    thread (one typical increase) ties with a step sideways along an iso-time line (none)."""
-    h, w = time.shape
-    dx, dy, ux, uy = _ring_arrays(radius)
-    nx, ny = dx + x, dy + y
-    inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
-    if not inside.all():
-        nx, ny, ux, uy = nx[inside], ny[inside], ux[inside], uy[inside]
-    t = time[ny, nx]
-    ok = ~frozen[ny, nx] & (t < np.inf)  # NaN and inf are never candidates
-    if not ok.any():
-        return np.inf, -1, -1
-    best = float(t[ok].min())
-    ok &= t <= max(best, float(time[y, x])) + window
-    score = response[ny, nx].astype(np.float64)
-    if heading is not None and bend_weight > 0:
-        score = score + bend_weight * (ux * heading[0] + uy * heading[1])
-    k = int(np.argmax(np.where(ok, score, -np.inf)))
-    return float(t[k]), int(nx[k]), int(ny[k])
 
 
 def line_runs(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +96,10 @@ def join_pixels(points: np.ndarray) -> np.ndarray:
     pixels, steps = line_runs(points[:-1], points[1:])
     keep = (np.arange(1, pixels.shape[1])[None, :] <= steps[:, None])  # each run without its start
     return np.concatenate([points[:1], pixels[:, 1:][keep]])
+
+
+# the extension's codes for why the front walk stopped
+_FRONT_REASONS = ("max-steps", "turning", "left-thread", "dead-end")
 
 
 @dataclass(frozen=True)
@@ -225,68 +172,18 @@ def front_propagation(
         raise ValueError(f"chi must be at least 1, got {chi}")
     h, w = time.shape
     x, y = pixel_of(tip, (h, w))
-    ring = ring_offsets(int(step))
     if max_steps is None:
         max_steps = 4 * (h + w) + 1000
-    frozen = np.zeros((h, w), dtype=bool)
-    frozen[y, x] = True
-    xs, ys = [x], [y]
-    sorted_times = [float(time[y, x])]
-    last_on_thread, off_run = 0, 0
-    reason, turning = "max-steps", None
-    ties = response is not None and tie > 0
-    increases: list[float] = []  # the walk's recent positive step increases
-    use_level = response is not None and on_level > 0
-    ridge_values: list[float] = []
-    for k in range(max_steps):
-        if k == 0 and first is not None:
-            bx, by = int(first[0]), int(first[1])
-            best = float(time[by, bx])
-        elif ties and increases:
-            window = tie * _median(increases[-16:])
-            heading = None
-            if straightness > 0 and len(xs) >= 2:
-                back = max(len(xs) - 4, 0)
-                hx, hy = x - xs[back], y - ys[back]
-                norm = float(np.hypot(hx, hy))
-                heading = (hx / norm, hy / norm) if norm > 0 else None
-            weight = straightness * (_median(ridge_values[-32:]) if ridge_values else 1.0)
-            best, bx, by = _step_on_ring(time, frozen, x, y, int(step), response, window, heading, weight)  # type: ignore[arg-type]
-        else:
-            best, bx, by = _quickest_on_ring(time, frozen, x, y, ring)
-        if best > sorted_times[0] and bx >= 0 and best - float(time[y, x]) > 0:
-            increases.append(best - float(time[y, x]))
-        frozen[max(y - step, 0) : y + step + 1, max(x - step, 0) : x + step + 1] = True
-        if bx < 0:
-            reason = "dead-end"
-            break
-        x, y = bx, by
-        xs.append(x)
-        ys.append(y)
-        larger = len(sorted_times) - bisect_right(sorted_times, best)
-        insort(sorted_times, best)
-        if larger >= chi:
-            reason, turning = "turning", len(xs) - 1
-            break
-        if thread is not None:
-            on = bool(thread[y, x])
-            if on and use_level:
-                r = float(response[y, x])  # type: ignore[index]
-                if ridge_values:
-                    on = r >= on_level * _median(ridge_values[-32:])
-                if on:
-                    ridge_values.append(r)
-            if on:
-                last_on_thread, off_run = len(xs) - 1, 0
-            else:
-                off_run += 1
-                if off_run > max_off_thread:
-                    reason, turning = "left-thread", last_on_thread
-                    break
-    path = np.column_stack([np.asarray(xs, dtype=np.int64), np.asarray(ys, dtype=np.int64)])
-    if turning is None:
-        turning = last_on_thread if thread is not None else len(path) - 1
-    level = _median(ridge_values[-32:]) if ridge_values else float("nan")
+    dx, dy, ux, uy = _ring_arrays(int(step))
+    first_x, first_y = (-1, -1) if first is None else (int(first[0]), int(first[1]))
+    # the loop is the extension's (the same steps, without Python's cost per step)
+    path, turning, reason_code, level = _fmm.front_walk(
+        time, x, y, int(chi), int(step), _ring_array(int(step)), ux, uy,
+        None if thread is None else np.asarray(thread, dtype=bool), int(max_off_thread),
+        None if response is None else np.asarray(response), float(tie), float(on_level),
+        first_x, first_y, float(straightness), int(max_steps),
+    )
+    reason = _FRONT_REASONS[reason_code]
     return FrontPropagation(path=path, turning_index=int(turning), reason=reason, ridge_level=level)
 
 

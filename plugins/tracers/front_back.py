@@ -112,8 +112,14 @@ def trace_front_back(
     thread = find_thread(mask, tip_px, p)
     step = p.step_px if p.step_px is not None else walk_step(thread)
 
+    ways: dict[tuple[int, int], np.ndarray] = {}
+
     def way_down(e: tuple[int, int]) -> np.ndarray:
-        return straighten(back_propagation(time, e, step=step), thread, p)
+        # each end's way down once (the end found first is also the first candidate weighed)
+        key = (int(e[0]), int(e[1]))
+        if key not in ways:
+            ways[key] = straighten(back_propagation(time, key, step=step), thread, p)
+        return ways[key]
 
     if end is not None:
         return finish(way_down(given_end(time, end)), response, mask, p, tip=tip, region=thread.pixels)

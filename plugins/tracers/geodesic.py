@@ -127,8 +127,14 @@ def trace_geodesic(
     time, response, mask, tip_px = check_inputs(time, response, mask, tip, valid)
     thread = find_thread(mask, tip_px, p)
 
+    ways: dict[tuple[int, int], np.ndarray] = {}
+
     def way_down(e: tuple[int, int]) -> np.ndarray:
-        return straighten(descent_path(time, e), thread, p)
+        # each end's way down once (the end found first is also the first candidate weighed)
+        key = (int(e[0]), int(e[1]))
+        if key not in ways:
+            ways[key] = straighten(descent_path(time, key), thread, p)
+        return ways[key]
 
     if end is not None:
         return finish(way_down(given_end(time, end)), response, mask, p, tip=tip, region=thread.pixels)
