@@ -198,10 +198,13 @@ class Rectification:
             return cached
         map_x, map_y = self.maps(view)
         w, h = self.size
-        valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+        # 0 <= map <= size - 1 (NaN outside), as OpenCV's uint8 0/255 masks: a few times quicker
+        # than numpy's four comparisons and bool temporaries, and eroded as they are
+        inside = cv2.inRange(map_x, 0, w - 1)
+        cv2.bitwise_and(inside, cv2.inRange(map_y, 0, h - 1), dst=inside)
         if margin > 0:
-            kernel = np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)
-            valid = cv2.erode(valid.astype(np.uint8), kernel).astype(bool)
+            inside = cv2.erode(inside, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
+        valid = inside != 0
         valid.setflags(write=False)
         with self._lock:
             self._valid[key] = valid

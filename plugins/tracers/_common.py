@@ -254,10 +254,11 @@ def reached_window(time: np.ndarray, tip: np.ndarray, margin: int = REACH_BEYOND
     most of a large image unreached; working on the window makes the tracer's whole-image steps
     (components, peaks, remaps) cost what the thread does."""
     height, width = time.shape
-    rows = np.flatnonzero(np.isfinite(time).any(axis=1))
+    finite = np.isfinite(time)  # once: the columns are found among the rows' pixels
+    rows = np.flatnonzero(finite.any(axis=1))
     if len(rows) == 0:
         return slice(0, height), slice(0, width)
-    cols = np.flatnonzero(np.isfinite(time[rows[0]:rows[-1] + 1]).any(axis=0))
+    cols = np.flatnonzero(finite[rows[0]:rows[-1] + 1].any(axis=0))
     x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
     y0 = max(0, min(int(rows[0]), int(np.floor(y))) - margin)
     y1 = min(height, max(int(rows[-1]), int(np.ceil(y))) + margin + 1)

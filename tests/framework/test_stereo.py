@@ -203,3 +203,23 @@ def test_valid_box_bounds_the_valid_mask(view):
         assert valid[y0, x0:x1].any() and valid[y1 - 1, x0:x1].any()
         assert valid[y0:y1, x0].any() and valid[y0:y1, x1 - 1].any()
         assert rect.valid_box(view, margin) is rect.valid_box(view, margin)  # cached
+
+
+@pytest.mark.parametrize("alpha", [DEFAULT_ALPHA, 0.5])
+@pytest.mark.parametrize("view", ["left", "right"])
+def test_valid_mask_is_the_maps_inside_the_image_eroded(view, alpha):
+    """The definition, in plain numpy: the rectified pixels whose source lies within the original
+    image (0 <= map <= size - 1), ``margin`` px inside (a square erosion)."""
+    rect = Rectification.from_calibration(CALIB, alpha=alpha)
+    map_x, map_y = rect.maps(view)
+    inside = (map_x >= 0) & (map_x <= W - 1) & (map_y >= 0) & (map_y <= H - 1)
+    assert 0 < inside.sum() < inside.size  # some of the frame is replicated border
+    for margin in (0, 1, 3):
+        expected = inside.copy()
+        padded = np.pad(inside, margin, constant_values=True)  # the image edge erodes nothing
+        for dy in range(2 * margin + 1):
+            for dx in range(2 * margin + 1):
+                expected &= padded[dy : dy + H, dx : dx + W]
+        valid = rect.valid_mask(view, margin)
+        assert valid.dtype == bool and not valid.flags.writeable
+        np.testing.assert_array_equal(valid, expected)
