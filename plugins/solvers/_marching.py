@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any, ClassVar, Literal
 
@@ -10,7 +11,7 @@ from pydantic import Field
 from suturekit.framework.plugin import Params, Solver, StageContext
 
 from .early_stop import source_component
-from .fast_marching import arrival_time
+from .fast_marching import check_speed_extremes, march_speed
 
 
 class MarchingParams(Params):
@@ -59,19 +60,23 @@ class MarchingSolver(Solver):
         return buffer
 
     def marching_options(self) -> dict[str, Any]:
-        """The keyword arguments of `arrival_time` that the subclass's params select."""
+        """The keyword arguments of `arrival_time` (`march_speed`) that the subclass's params select."""
         return {"order": self.params.order}  # type: ignore[attr-defined]
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
         p: MarchingParams = self.params  # type: ignore[assignment]
         potential = np.asarray(inputs["potential"], dtype=np.float64)
-        if potential.ndim != 2 or not (
-            potential.size and potential.min() > 0 and potential.max() < np.inf
-        ):
+        low = high = math.nan
+        if potential.ndim == 2 and potential.size:
+            low, high = potential.min(), potential.max()
+        if not (low > 0 and high < np.inf):
             raise ValueError(
                 "potential must be a non-empty 2-D array, finite and > 0 (speed = 1 / potential)"
             )
         speed = np.divide(1.0, potential, out=self._speed_buffer(potential.shape))
+        # the speed's extremes are 1 / the potential's (a division rounds monotonically): the
+        # solver need not scan the map again
+        speed = check_speed_extremes(speed, 1.0 / high, 1.0 / low)
         source = np.asarray(inputs["source"], dtype=np.float64)
         stop_mask = None
         if p.stop == "mask-component":
@@ -83,7 +88,7 @@ class MarchingSolver(Solver):
             )
             if stop_mask is not None:
                 ctx.log("stop_mask", stop_mask)
-        time = arrival_time(
+        time = march_speed(
             speed,
             source,
             scheme=self.scheme,

@@ -32,19 +32,32 @@ def source_component(
     if region.ndim != 2:
         raise ValueError(f"mask must be 2-D, got shape {region.shape}")
     region = np.ascontiguousarray(region != 0, dtype=np.uint8)
+    # Only the mask's bounding box grown by the dilation can hold the component: the dilation,
+    # the search and the fill run on that window (the same pixels as over the whole image:
+    # OpenCV's dilation takes the border as background, and outside the box there is none).
+    bx, by, bw, bh = cv2.boundingRect(region)
+    if bw == 0 or bh == 0:
+        return None
+    grow = max(int(dilation_px), 0)
+    height, width = region.shape
+    x0, y0 = max(bx - grow, 0), max(by - grow, 0)
+    x1, y1 = min(bx + bw + grow, width), min(by + bh + grow, height)
+    window = region[y0:y1, x0:x1]
     if dilation_px > 0:
         disc = cv2.getStructuringElement(
             cv2.MORPH_ELLIPSE, (2 * dilation_px + 1, 2 * dilation_px + 1)
         )
-        region = cv2.dilate(region, disc)
-    seed = _nearest_on(region, source, snap_radius_px)
+        window = cv2.dilate(window, disc)
+    seed = _nearest_on(window, np.asarray(source, dtype=np.float64).reshape(2) - (x0, y0), snap_radius_px)
     if seed is None:
         return None
     # a flood fill from the seed visits only its component (labelling all of them costs more)
-    filled = np.zeros((region.shape[0] + 2, region.shape[1] + 2), np.uint8)
+    filled = np.zeros((window.shape[0] + 2, window.shape[1] + 2), np.uint8)
     flags = 8 | cv2.FLOODFILL_MASK_ONLY | (1 << 8)  # 8-connected, write 1 into `filled` only
-    cv2.floodFill(region, filled, seed, 1, 0, 0, flags)
-    return np.ascontiguousarray(filled[1:-1, 1:-1]).view(bool)
+    cv2.floodFill(np.ascontiguousarray(window), filled, seed, 1, 0, 0, flags)
+    component = np.zeros(region.shape, dtype=bool)
+    component[y0:y1, x0:x1] = filled[1:-1, 1:-1].view(bool)
+    return component
 
 
 def _nearest_on(region: np.ndarray, source: np.ndarray, radius: float) -> tuple[int, int] | None:

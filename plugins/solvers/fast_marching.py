@@ -145,7 +145,26 @@ def arrival_time(
         sources that are empty, not (N, 2), not finite or outside the image; on a stop_mask of
         another shape; on an unknown scheme, order or combine, or a negative max_time.
     """
-    field = _as_speed(speed)
+    return march_speed(
+        _as_speed(speed), sources, scheme=scheme, order=order, combine=combine, stop_mask=stop_mask,
+        max_time=max_time, source_radius=source_radius,
+    )
+
+
+def march_speed(
+    field: np.ndarray,
+    sources: np.ndarray,
+    *,
+    scheme: str = "mfmm",
+    order: int = 2,
+    combine: str = DEFAULT_COMBINE,
+    stop_mask: np.ndarray | None = None,
+    max_time: float | None = None,
+    source_radius: int | None = None,
+) -> np.ndarray:
+    """`arrival_time` over a speed already checked: C-contiguous float64, finite and within
+    `SPEED_RANGE` (`_as_speed`, or `check_speed_extremes` where the caller knows its extremes),
+    so the map is not scanned again. Everything else is checked as `arrival_time` does."""
     pixels = _as_source_pixels(sources, field.shape)
     scheme_code, combine_code = _check_scheme(scheme, order, combine)
     radius = _check_source_radius(source_radius, scheme)
@@ -169,7 +188,13 @@ def _as_speed(speed: np.ndarray) -> np.ndarray:
         raise ValueError(f"speed must not be empty, got shape {array.shape}")
     array = np.ascontiguousarray(array, dtype=np.float64)
     # two reductions instead of boolean temporaries: NaN makes min NaN, inf makes max inf
-    low, high = array.min(), array.max()
+    return check_speed_extremes(array, array.min(), array.max())
+
+
+def check_speed_extremes(array: np.ndarray, low: float, high: float) -> np.ndarray:
+    """``array`` (a float64 speed map) if its smallest and largest values, ``low`` and ``high``
+    (NaN when it holds NaN), are finite, > 0 and within `SPEED_RANGE`; else ValueError saying
+    which pixels are not."""
     if not (low > 0 and high < math.inf):
         _raise_bad_speed(array)
     if not (SPEED_RANGE[0] <= low and high <= SPEED_RANGE[1]):
