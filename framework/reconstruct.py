@@ -98,18 +98,10 @@ def triangulate(uvd: np.ndarray, rectification) -> np.ndarray:
         return homogeneous[:, :3] / homogeneous[:, 3:4]
 
 
-def _robust_disparity_outliers(arc: np.ndarray, disparity: np.ndarray, window: int, max_jump: float) -> np.ndarray:
-    """True where a disparity differs by more than ``max_jump`` from the Theil-Sen line through
-    its ``2 * window`` nearest neighbours (by order along the thread; shifted at the ends)."""
-    n = len(arc)
-    width = min(2 * window, n - 1)
-    if width < 2:
-        return np.zeros(n, dtype=bool)
-    idx = np.arange(n)
-    start = np.clip(idx - window, 0, n - 1 - width)
-    span = start[:, None] + np.arange(width + 1)[None, :]  # consecutive indices around i, i included
-    neighbours = span[span != idx[:, None]].reshape(n, width)
-    s, d = arc[neighbours], disparity[neighbours]
+def _theil_sen_at(s: np.ndarray, d: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The Theil-Sen line through each row of neighbours (``s``, ``d``: (N, K)) at ``at`` (N,):
+    the median of the pairwise slopes, then the median intercept."""
+    width = s.shape[1]
     a, b = np.triu_indices(width, k=1)
     ds = s[:, b] - s[:, a]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -120,8 +112,40 @@ def _robust_disparity_outliers(arc: np.ndarray, disparity: np.ndarray, window: i
         slope = np.nanmedian(np.where(np.isfinite(slopes), slopes, np.nan), axis=1)
     slope = np.where(np.isfinite(slope), slope, 0.0)
     intercept = np.median(d - slope[:, None] * s, axis=1)
-    predicted = intercept + slope * arc
-    return np.abs(disparity - predicted) > max_jump
+    return intercept + slope * at
+
+
+def robust_disparity_outliers(
+    arc: np.ndarray, disparity: np.ndarray, window: int, max_jump: float, *, second_look: bool = False
+) -> np.ndarray:
+    """True where a disparity differs by more than ``max_jump`` from the Theil-Sen line through
+    its ``2 * window`` nearest neighbours (by order along the thread; shifted at the ends).
+
+    ``arc`` (N,) positions along the thread, increasing; ``disparity`` (N,). The medians ignore
+    up to about half of the neighbours being wrong, so a short run of bad matches stands out
+    against the good ones round it. A good point beside such a run has it among its neighbours,
+    and where the run is half of them it drags the line off: with ``second_look`` each flagged
+    point is tested again against the line through its ``2 * window`` nearest unflagged points,
+    and kept if it fits that."""
+    n = len(arc)
+    width = min(2 * window, n - 1)
+    if width < 2:
+        return np.zeros(n, dtype=bool)
+    idx = np.arange(n)
+    start = np.clip(idx - window, 0, n - 1 - width)
+    span = start[:, None] + np.arange(width + 1)[None, :]  # consecutive indices around i, i included
+    neighbours = span[span != idx[:, None]].reshape(n, width)
+    flagged = np.abs(disparity - _theil_sen_at(arc[neighbours], disparity[neighbours], arc)) > max_jump
+    clean = np.flatnonzero(~flagged)
+    if not second_look or not flagged.any() or len(clean) < width:
+        return flagged
+    looked = np.flatnonzero(flagged)
+    place = np.searchsorted(clean, looked)  # where each flagged point sits among the clean ones
+    first = np.clip(place - window, 0, len(clean) - width)
+    around = clean[first[:, None] + np.arange(width)[None, :]]
+    refit = _theil_sen_at(arc[around], disparity[around], arc[looked])
+    flagged[looked[np.abs(disparity[looked] - refit) <= max_jump]] = False
+    return flagged
 
 
 def _chord_parameter(points: np.ndarray) -> np.ndarray:
@@ -195,8 +219,10 @@ def _spline_for_noise(t: np.ndarray, values: np.ndarray, noise_px: float):
 SMOOTHING_LADDER_PX = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
 
 
-SETTLED_CHANGE = 1e-3
-LADDER_MAX_POINTS = 250  # the smoothing search runs on at most about this many points  # a step of the ladder that changes the length by less has settled
+SETTLED_CHANGE = 1e-3  # a step of the ladder that changes the length by less has settled
+NOISY_CHANGE = 5e-3  # a first step that changes it by more: the light steps still remove noise
+NOISY_MIN_PX = 12.0  # then, if nothing settles, the flattest step from this rung on
+LADDER_MAX_POINTS = 250  # the smoothing search runs on at most about this many points
 
 
 def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, rectification) -> float:
@@ -205,9 +231,16 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     Along `SMOOTHING_LADDER_PX` the 3D length first falls quickly as the smoothing grows (noise
     wiggles go), then levels off, then falls again, slowly, as true bends start to shrink. The
     first length of the ladder whose next step changes it by less than `SETTLED_CHANGE` (0.1 %)
-    is where the noise is gone and the bias not yet begun; if none does, the flattest step.
-    Exact data settle at once (the lightest smoothing); noisy data, correlated noise too,
-    further along.
+    is where the noise is gone and the bias not yet begun. Exact data settle at once (the
+    lightest smoothing); noisy data, correlated noise too, further along. If no step settles,
+    the flattest step: of the whole ladder when its first step changes the length by less than
+    `NOISY_CHANGE` (a clean thread whose bends start to shrink at once), else, for points at
+    most 4 px apart (a dense centreline), of the steps from `NOISY_MIN_PX` on: the lengths fall
+    steeply at first there because of noise, wandering along the thread, that the light steps
+    leave, and one of them flat by chance must not stop the climb (on a tuning scene +7.7 % at
+    3 px against +1.3 % at 16 px). A few keypoints far apart start the ladder at half their
+    spacing, where its first steps already cut the bends the sampling left: steep for a curly
+    thread, noise or none.
     """
     # The smoothing length is in pixels of arc, whatever the point density (lambda scales with
     # it), so the search may run on every k-th point: the spline fit is linear but slow per point.
@@ -232,7 +265,19 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
         changes.append(abs(lengths[-1] - lengths[-2]) / max(lengths[-1], 1e-12))
         if changes[-1] < SETTLED_CHANGE:
             return ladder[len(changes) - 1]
-    return ladder[int(np.argmin(changes))]
+    return unsettled_smoothing_px(ladder, changes, dense=scale == 1.0)
+
+
+def unsettled_smoothing_px(ladder: list[float], changes: list[float], *, dense: bool) -> float:
+    """The smoothing length when no step of the ladder settled the length (see
+    `auto_smoothing_px`): the lower rung of the flattest step, ``changes[i]`` being the relative
+    change of the length from ``ladder[i]`` to ``ladder[i + 1]``. For a ``dense`` centreline
+    whose first step changes the length by more than `NOISY_CHANGE`, only the steps from
+    `NOISY_MIN_PX` on count (noise is still being removed below)."""
+    first = 0
+    if dense and changes[0] > NOISY_CHANGE:
+        first = min(int(np.searchsorted(ladder, NOISY_MIN_PX)), len(changes) - 1)
+    return ladder[first + int(np.argmin(changes[first:]))]
 
 
 def _curve(uvd: np.ndarray, params: ReconstructParams, rectification):
@@ -291,7 +336,7 @@ def reconstruct(
     left, uvd = left[keep], uvd[keep]
     if len(uvd) >= 3:
         arc = _chord_parameter(left)
-        jumps = _robust_disparity_outliers(arc, uvd[:, 2], params.outlier_window, params.max_disparity_jump_px)
+        jumps = robust_disparity_outliers(arc, uvd[:, 2], params.outlier_window, params.max_disparity_jump_px)
         left, uvd = left[~jumps], uvd[~jumps]
     # A zero-length step leaves the spline parameter constant: keep the first of repeated pairs.
     if len(uvd) >= 2:

@@ -18,14 +18,21 @@ robust where plain row matching fails:
    interpolated along the left arc length from the well-conditioned matches on either side,
    then pulled towards the grazing crossings there as far as the centrelines' noise (measured
    on the good matches) lets them be trusted: fully for clean centrelines, hardly for noisy.
-3. **The ends.** The tip and the end pair with each other when their rows agree (and their
+3. **Bad row matches.** Where one view's centreline has a kink (a hook at a highlight, a corner
+   cut) its row crossings there jump away from the thread's disparity, yet stay within the
+   chain's loose continuity bound; interpolated across a stretch along the rows next to it, one
+   such jump tilts the whole stretch (+14 % of length on a synthetic porcine-bright scene). A
+   row match whose disparity lies more than ``outlier_px`` from the Theil-Sen line through its
+   ``outlier_window`` neighbours on either side (`robust_disparity_outliers`) is dropped before
+   anything is interpolated from it.
+4. **The ends.** The tip and the end pair with each other when their rows agree (and their
    disparity fits the nearest row match), which anchors the disparity at the ends of the thread.
-4. **Seen in both views.** An interpolated disparity must put its right point on the right
+5. **Seen in both views.** An interpolated disparity must put its right point on the right
    centreline (within ``max_right_offset_px``). Where one tracer ran on past the thread's end
    (onto a crease, a highlight) and the other did not, the overshoot has no partner in the other
    view; extrapolating the last disparity over it would add a stretch of thread that neither
    view supports.
-5. **From the images** (``photometric``, off by default, on in ``best``). The row crossings carry
+6. **From the images** (``photometric``, off by default, on in ``best``). The row crossings carry
    both views' tracing errors into the disparity; with ``photometric`` it is then measured by
    comparing a strip along the thread in the left image with the right image shifted along the
    row (`photometric.refine_disparity`), so only the left trace's error is left, and across the
@@ -45,6 +52,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
+from suturekit.framework.reconstruct import robust_disparity_outliers
 from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
@@ -291,6 +299,8 @@ def match_interpolated(
     max_extrapolation_px: float = 30.0,
     interpolation_error_px: float = 1.0,
     max_right_offset_px: float | None = 3.0,
+    outlier_window: int = 12,
+    outlier_px: float = 3.0,
 ) -> MatchedPoints:
     """Pair points of two rectified centrelines (tip to end) by sub-pixel row crossings.
 
@@ -343,6 +353,13 @@ def match_interpolated(
     disparity = np.full(len(points), np.nan)
     matched[row_idx[chain]] = True
     disparity[row_idx[chain]] = candidate_disparity[chain]
+    # a short run of row matches off the thread's disparity (a kink in one view) goes before
+    # anything is interpolated from it
+    if outlier_window > 0 and matched.sum() > 2 * outlier_window:
+        rows = np.flatnonzero(matched)
+        off = robust_disparity_outliers(s_left[rows], disparity[rows], outlier_window, outlier_px, second_look=True)
+        matched[rows[off]] = False
+        disparity[rows[off]] = np.nan
 
     # The ends pair with each other when their rows agree and their disparity fits the nearest
     # row match (when the tracers stopped at different places, the ends do not correspond).
@@ -419,6 +436,12 @@ class InterpolatedParams(Params):
     max_right_offset_px: float | None = Field(
         3.0, gt=0, description="an interpolated disparity must put its right point within this many px of the right centreline (a left trace that runs on past the right one's end has no partner there); None: not checked"
     )
+    outlier_window: int = Field(
+        12, ge=0, le=100, description="a row match is compared with the Theil-Sen line through this many row matches on either side (0: no test)"
+    )
+    outlier_px: float = Field(
+        3.0, gt=0, description="a row match whose disparity lies farther than this (px) from that line is dropped before the interpolation"
+    )
     photometric: bool = Field(
         False, description="then measure the disparity along the thread by comparing the two rectified images (`photometric.refine_disparity`), so the right view's tracing error does not enter it; off: the row crossings' disparity"
     )
@@ -449,7 +472,7 @@ class Interpolated(Matcher):
             max_disparity_step_px=p.max_disparity_step_px, max_disparity_slope=p.max_disparity_slope,
             anchor_ends=p.anchor_ends, end_row_tolerance_px=p.end_row_tolerance_px,
             max_extrapolation_px=p.max_extrapolation_px, interpolation_error_px=p.interpolation_error_px,
-            max_right_offset_px=p.max_right_offset_px,
+            max_right_offset_px=p.max_right_offset_px, outlier_window=p.outlier_window, outlier_px=p.outlier_px,
         )
         if len(result.left) < 2:
             raise ReconstructionError(

@@ -27,7 +27,9 @@ from suturekit.framework.reconstruct import (
     ReconstructParams,
     polyline_length,
     reconstruct,
+    robust_disparity_outliers,
     triangulate,
+    unsettled_smoothing_px,
 )
 from suturekit.framework.stereo import Rectification
 from suturekit.framework.synth import SCENARIOS, layout_scene
@@ -202,3 +204,28 @@ def test_an_ideal_parallel_rig_reconstructs_a_straight_thread_exactly():
     points, length = reconstruct(left, right, rect)
     assert length == pytest.approx(np.linalg.norm(ends[1] - ends[0]), rel=1e-4)
     assert np.abs(points - line).max() < 1e-3
+
+
+def test_robust_disparity_outliers_find_a_bad_run_and_keep_the_good_points_beside_it():
+    arc = np.arange(80.0)
+    disparity = 300.0 + 0.2 * arc
+    bad = np.zeros(80, dtype=bool)
+    bad[40:47] = True  # seven matches 12 px off: a kink in one view
+    disparity[bad] += 12.0
+    first = robust_disparity_outliers(arc, disparity, 6, 3.0)
+    assert np.all(first[bad])
+    assert np.any(first[~bad])  # beside the run, half the neighbours are bad: the line tilts
+    second = robust_disparity_outliers(arc, disparity, 6, 3.0, second_look=True)
+    assert np.array_equal(second, bad)
+    assert not robust_disparity_outliers(arc, 300.0 + 0.2 * arc, 6, 3.0, second_look=True).any()
+
+
+def test_an_unsettled_ladder_skips_the_light_steps_only_for_noisy_dense_centrelines():
+    ladder = [2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0]
+    # noise: the length falls steeply at first; 3 -> 4 happens to be flatter than 12 -> 16 and 16 -> 24 are
+    noisy = [0.012, 0.007, 0.019, 0.017, 0.022, 0.010, 0.008]
+    assert unsettled_smoothing_px(ladder, noisy, dense=True) == 16.0
+    assert unsettled_smoothing_px(ladder, noisy, dense=False) == 3.0  # sparse keypoints: the flattest step
+    # a clean thread whose bends shrink from the start: the flattest step, wherever it is
+    clean = [0.002, 0.0015, 0.005, 0.004, 0.006, 0.004, 0.003]
+    assert unsettled_smoothing_px(ladder, clean, dense=True) == 3.0

@@ -184,6 +184,31 @@ def test_interpolated_bridges_a_horizontal_run_with_interpolated_disparity():
     assert np.max(np.abs(row_error[on_run])) > 10.0
 
 
+def test_interpolated_drops_a_kink_before_bridging_a_horizontal_run_from_it():
+    # The run of the test above, with a hook in the left centreline just before it (8 px of
+    # points 14 px to the right, as where a trace cuts into a highlight): their row crossings
+    # are 14 px off in disparity and would anchor the interpolation across the whole run.
+    corners_x, corners_y = np.array([600.0, 650.0, 850.0, 900.0]), np.array([100.0, 300.0, 300.0, 500.0])
+    knots = arc_length(np.column_stack([corners_x, corners_y]))
+    knots /= knots[-1]
+    left, right, true_d = rectified_pair(
+        lambda u: np.interp(u, knots, corners_x), lambda u: np.interp(u, knots, corners_y), lambda u: 280.0 + 50.0 * u
+    )
+    s = arc_length(left)
+    corner = np.interp(300.0 - 1e-9, left[:210, 1], s[:210])
+    hooked = left.copy()
+    hooked[(s >= corner - 8.0) & (s <= corner), 0] += 14.0
+
+    def run_error(outlier_window: int) -> float:
+        m = match_interpolated(hooked, right, outlier_window=outlier_window)
+        on_run = np.abs(m.left[:, 1] - 300.0) < 1e-6
+        error = (m.left[on_run, 0] - m.right[on_run, 0]) - true_disparity_at(left, true_d, m.left[on_run])
+        return float(np.max(np.abs(error)))
+
+    assert run_error(12) < 3.0
+    assert run_error(0) > 10.0  # without the test the hook tilts the run
+
+
 def test_interpolated_pairs_an_s_shape_whose_rows_cross_the_thread_twice():
     # y goes down, back up, and down again: most rows cross each centreline three times. The
     # disparity differs by tens of pixels between the branches, so a wrong pairing shows.
