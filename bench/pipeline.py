@@ -5,7 +5,12 @@
 Scenes come from the generator (fixed seeds), so the numbers are reproducible; the first run of
 each size is a warm-up (rectification maps, model load) and is not counted. The scenes are
 rendered in a child process; peak memory is this process's maximum resident set size at the end
-(the pipeline's, models included).
+(the pipeline's, models included). A per-view stage's time is its slower view's (as the runner
+times it: the two views run on two threads, a view's time including any wait for the GIL that
+the other view's Python holds), so the stages need not add up to ``total``, the run's wall
+clock. ``cpu`` is the process's CPU time per pair (all threads, the two views together): the
+work done, which time spent waiting does not count (on a virtual machine shared with other
+jobs it still grows with their load, by up to 1.6x here).
 
 On a virtual machine that hands freed memory back to its host, the first touch of fresh pages is
 slow (here 3.7 ms per MB) and makes the filter's time erratic (0.15-1.3 s for the same work);
@@ -21,6 +26,7 @@ import resource
 import statistics
 import sys
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -66,7 +72,10 @@ def main() -> int:
             pipeline = prepare_pipeline(args.pipeline, overrides=args.set, tips=tips)
             left, right, calib = load_stereo(folder / "left.png", folder / "right.png", folder / "stereo.yml")
             try:
-                result = Runner(pipeline).run(left, right, calib).result
+                runner = Runner(pipeline)
+                cpu = time.process_time()
+                result = runner.run(left, right, calib).result
+                cpu = time.process_time() - cpu
             except SuturekitError as exc:
                 failures += 1
                 print(f"  {folder.name}: {exc}", file=sys.stderr)
@@ -75,6 +84,7 @@ def main() -> int:
                 continue  # warm-up
             for stage, t in result["timings_s"].items():
                 timings.setdefault(stage, []).append(t)
+            timings.setdefault("cpu", []).append(cpu)
         print(f"\n{size[0]}x{size[1]}  (median over {len(timings.get('total', []))} pairs, {failures} failed)")
         for stage, values in timings.items():
             print(f"  {stage:<12} {1000 * statistics.median(values):8.1f} ms")
