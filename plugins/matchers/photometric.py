@@ -39,6 +39,22 @@ def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
     return tangent / norm[:, None]
 
 
+def _mean_over_patch(values: np.ndarray) -> np.ndarray:
+    """``values.mean(axis=2, keepdims=True)`` of (N, K, P[, C]) float32 samples, bit for bit: the
+    sum in the order numpy takes it for this layout (p = 0, 1, ... in turn, the reduced axis not
+    the innermost), divided as numpy's mean divides (by the count as an intp). As P additions of
+    whole (N, K[, C]) slices it runs several times quicker than numpy's reduction, whose inner loop
+    is the C = 3 channels. (Grey samples, or one channel, are reduced along their innermost axis,
+    pairwise: numpy's own mean then.)"""
+    if values.ndim != 4 or values.shape[3] < 2:
+        return values.mean(axis=2, keepdims=True)
+    total = values[:, :, 0].copy()
+    for p in range(1, values.shape[2]):
+        total += values[:, :, p]
+    np.true_divide(total, np.intp(values.shape[2]), out=total, casting="unsafe")
+    return total[:, :, None]
+
+
 def refine_disparity(
     left_image: np.ndarray,
     right_image: np.ndarray,
@@ -88,12 +104,14 @@ def refine_disparity(
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
     x1 = int(np.ceil(max(patch[..., 0].max(), moved[..., 0].max())) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
-    origin = np.array([x0, y0], np.float32)
     left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    reference = sample_cubic(left_crop, patch - origin)  # (N, P[, C])
+    for points_xy in (patch, moved):  # into the crops' pixels, in place (x and y as strided passes)
+        points_xy[..., 0] -= np.float32(x0)
+        points_xy[..., 1] -= np.float32(y0)
+    reference = sample_cubic(left_crop, patch)  # (N, P[, C])
     reference -= reference.mean(axis=1, keepdims=True)
-    candidate = sample_cubic(right_crop, moved - origin)  # (N, K, P[, C])
-    candidate -= candidate.mean(axis=2, keepdims=True)
+    candidate = sample_cubic(right_crop, moved)  # (N, K, P[, C])
+    candidate -= _mean_over_patch(candidate)
     candidate -= reference[:, None]
     candidate *= candidate
     cost = candidate.reshape(len(points), len(shifts), -1).sum(axis=2)

@@ -129,3 +129,15 @@ def test_refill_gaps_interpolates_a_long_gap_anew_from_the_measured_disparities(
     short = ~measured & ~gap  # one point between two measured ones
     np.testing.assert_array_equal(refilled[short], given[short])
     np.testing.assert_array_equal(refilled[measured], given[measured])
+
+
+@pytest.mark.parametrize("shape", [(254, 13, 117, 3), (1, 1, 5, 3), (7, 1, 117, 2), (3, 13, 1, 4), (9, 13, 117), (9, 4, 6, 1)])
+def test_mean_over_patch_is_numpys_mean_bit_for_bit(shape):
+    from suturekit.plugins.matchers.photometric import _mean_over_patch
+
+    rng = np.random.default_rng(sum(shape))
+    values = ((rng.random(shape) * 2 - 1) * 10.0 ** rng.uniform(-3, 3, shape)).astype(np.float32)
+    expected = values.mean(axis=2, keepdims=True)
+    got = _mean_over_patch(values)
+    assert got.dtype == np.float32 and got.shape == expected.shape
+    np.testing.assert_array_equal(got, expected)
