@@ -13,6 +13,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
+from ._centerline import sample_bilinear
 from ._common import Trace, TracerParams, reached_window, valid_region
 from ._stereo import StereoDecision, ends_on_row, stereo_retrace
 
@@ -91,9 +92,15 @@ def check_stereo(
             return None
         return trace.centerline, trace
 
+    def response_along(view: str, points: np.ndarray) -> np.ndarray:
+        v = prepared[view]
+        return sample_bilinear(v.response, np.asarray(points, np.float64) - v.offset)
+
     return stereo_retrace(
         centerlines, {v: prepared[v].tip + prepared[v].offset for v in VIEWS}, candidates, retrace,
         row_px=params.stereo_row_px, past_agreement=params.stereo_past_agreement,
+        response_along=response_along if params.stereo_weak_extension > 0 else None,
+        weak_extension=params.stereo_weak_extension,
     )
 
 

@@ -9,8 +9,9 @@ view is traced again from ends on the other view's end row (`ends_on_row`, `ster
 and one new trace may be kept: one that shares the most rows with the other view
 (`row_agreement`), no fewer than before, and ends on that row (the tracer's own cuts did not
 move it away) — preferably one longer than before (the view had taken a wrong, short line),
-else, where the two traces mostly agreed, a shorter one (the view ran past the end). The pure functions take
-numpy arrays and points (x, y) in rectified pixels.
+else, where the two traces mostly agreed, a shorter one (the view ran past the end). A longer one
+must also answer the filter along what it adds: past the end both views can show the same crease
+on the same rows. The pure functions take numpy arrays and points (x, y) in rectified pixels.
 """
 from __future__ import annotations
 
@@ -78,6 +79,21 @@ def ends_on_row(
     return kept
 
 
+def _weak_extension(
+    line: np.ndarray, old_length: float, old_line: np.ndarray, view: str,
+    response_along: Callable[[str, np.ndarray], np.ndarray], ratio: float,
+) -> bool:
+    """Whether the part of ``line`` beyond ``old_length`` (arc) answers less than ``ratio``
+    times the median response along ``old_line``."""
+    steps = np.hypot(*np.diff(line, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    added = line[arc > old_length]
+    if len(added) == 0:
+        return False
+    reference = float(np.median(response_along(view, old_line)))
+    return float(np.mean(response_along(view, added))) < ratio * reference
+
+
 @dataclass(frozen=True)
 class StereoDecision:
     """What `stereo_retrace` decided: the view traced again (None: the views agree; "": they
@@ -102,6 +118,8 @@ def stereo_retrace(
     accept_px: float = 8.0,
     disparity_slack: float = 0.25,
     disparity_margin_px: float = 20.0,
+    response_along: Callable[[str, np.ndarray], np.ndarray] | None = None,
+    weak_extension: float = 0.2,
 ) -> tuple[StereoDecision, Any]:
     """Check the two views' traces against each other and trace one again where they disagree.
 
@@ -123,8 +141,12 @@ def stereo_retrace(
       shares few).
 
     Of those sharing the most rows (within ``agreement_tie``), one that lengthens its view is
-    kept, the longest; else the one sharing most. Returns the decision and the kept trace's
-    payload, or None (keep both).
+    kept, the longest; else the one sharing most. With ``response_along(view, points)`` (the
+    view's filter response at those points), a lengthening is not an option where the part
+    beyond the old length answers less than ``weak_extension`` times the old trace's median
+    response: both views can show a crease or a fold on the rows past the end, and a view that
+    stopped at the end would otherwise be lengthened onto it. Returns the decision and the
+    kept trace's payload, or None (keep both).
     """
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
     if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
@@ -151,6 +173,8 @@ def stereo_retrace(
             # rows, one running past the end and back up); a shorter one must share more, and
             # only where the traces mostly agreed (it ran past the end, not astray)
             shares_enough = score >= before if grows else score > before >= past_agreement
+            if shares_enough and grows and response_along is not None:
+                shares_enough = not _weak_extension(line, old_length, lines[view], view, response_along, weak_extension)
             if shares_enough:
                 options.append((view, score, length, grows, end, payload))
     if not options:

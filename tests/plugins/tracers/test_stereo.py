@@ -118,6 +118,31 @@ def test_stereo_retrace_lengthens_a_view_though_the_two_shared_every_row():
     assert decision.agreement_before == 1.0 and decision.view == "right" and payload == ("right", (280, 120))
 
 
+def test_stereo_retrace_does_not_lengthen_a_view_onto_a_weak_line_past_the_end():
+    # the thread ends on row 150; the left view ran on down a crease to row 172, the right one
+    # stopped at the end. Both views show the crease on those rows, so tracing the right view
+    # on to row 172 shares every row as well as cutting the left one back does; only the
+    # crease's weak response tells them apart.
+    lines = {"left": _path((200, 50), (300, 150), (322, 172)), "right": _path((150, 50), (250, 150))}
+    ends = {"left": [(300, 150)], "right": [(272, 172)]}
+
+    def retrace(view, end):
+        if view == "right":
+            return _path((150, 50), (250, 150), end), (view, end)
+        return _path((200, 50), end), (view, end)
+
+    def response_along(view, points):
+        points = np.asarray(points)
+        return np.where(points[:, 1] > 150.5, 0.05, 0.8)  # the thread answers 0.8, the crease 0.05
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20,
+                                       response_along=response_along)
+    assert decision.view == "left" and payload == ("left", (300, 150))
+    # without the responses the lengthening wins the tie
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20)
+    assert decision.view == "right" and payload == ("right", (272, 172))
+
+
 def test_stereo_retrace_prefers_the_new_trace_sharing_most_rows():
     # the right view ran past the end (row 150) to row 172; traced again from row 150 it either
     # stops there (sharing every row with the left view) or runs on and comes back (longer,
