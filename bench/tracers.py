@@ -2,7 +2,7 @@
 error, success rate and time per trace, for front-back and geodesic.
 
     .venv/bin/python bench/tracers.py [--per-scenario 3] [--size 1280x720] [--seed 100]
-        [--cache DIR] [--timing-runs 3] [--no-stereo]
+        [--cache DIR] [--timing-runs 3] [--no-stereo] [--filter KEY=VALUE] [--tracer KEY=VALUE]
 
 Each scene is rendered, rectified, filtered (the Frangi plugin, polarity from the tip; its other
 parameters the defaults unless given) and marched (MFMM, early stop on the tip's mask component as the solver plugins do, or with --stop mask
@@ -11,7 +11,8 @@ tip, and the two views' traces of each scene are checked against each other as t
 plugins do (`stereo_check`: a view whose end is off the other's end row is traced again from
 it; --no-stereo: each view alone, the pure functions' result). With --cache DIR the prepared views (filter response, mask, arrival map) are stored there
 and read back on the next run with the same size, filter parameters and stop, so a tracer change
-is measured in seconds. A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
+is measured in seconds (--tracer sets a parameter of both tracers, as `suturekit run --set
+trace.KEY=VALUE` would). A trace succeeds when it returns and its end lies within 10 px of the truth. Medians and
 means are over the successful traces; time is the tracer alone, best of 3.
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -58,6 +60,8 @@ def main() -> None:
     parser.add_argument("--grey", choices=("luma", "contrast"), help="grey conversion (default: the filter's)")
     parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
                         help="any other Frangi parameter, e.g. --filter c=10 (a TOML value, as --set reads it; repeatable)")
+    parser.add_argument("--tracer", action="append", default=[], metavar="KEY=VALUE",
+                        help="a parameter of both tracers, e.g. --tracer on_level=0.3 (a TOML value; repeatable)")
     parser.add_argument("--stop", choices=STOPS, default="component", help="solver early stop: the mask component holding the tip, as the solver plugins do (default), or the whole mask")
     parser.add_argument("--verbose", "-v", action="store_true", help="one line per trace")
     parser.add_argument("--cache", type=Path, help="store the prepared views in this folder and read them back on later runs")
@@ -76,8 +80,11 @@ def main() -> None:
     }
     try:
         filter_params.update(parse_assignments(args.filter, "--filter"))
+        tracer_params = {name: cls(**parse_assignments(args.tracer, "--tracer")) for name, cls in TRACER_PARAMS.items()}
     except UsageError as exc:
         parser.error(str(exc))
+    except ValidationError as exc:
+        parser.error(f"--tracer: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}")
     for scenario in args.scenario or SCENARIOS:
         for k in range(args.per_scenario):
             seed = args.seed + 1000 * SCENARIOS.index(scenario) + k
@@ -98,19 +105,19 @@ def main() -> None:
                 for view_name, view in views.items():
                     row = rows[view_name] = {"scenario": scenario, "seed": seed, "view": view_name}
                     try:
-                        traces[view_name] = fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
+                        traces[view_name] = fn(view.time, view.response, view.mask, view.tip, tracer_params[name], valid=view.valid)
                         best = np.nan
                         for _ in range(args.timing_runs):
                             t0 = time.perf_counter()
-                            fn(view.time, view.response, view.mask, view.tip, valid=view.valid)
+                            fn(view.time, view.response, view.mask, view.tip, tracer_params[name], valid=view.valid)
                             best = np.fmin(best, time.perf_counter() - t0)
                         row["time_ms"] = 1e3 * best
                     except ReconstructionError as exc:
                         row.update(ok=False, error=str(exc))
                 if args.stereo and len(traces) == 2:
                     # both views of the pair checked against each other, as the tracer plugins do
-                    prepared = {v: _prepared(views[v], TRACER_PARAMS[name]) for v in traces}
-                    decision, again = check_stereo(prepared, {v: t.centerline for v, t in traces.items()}, fn, TRACER_PARAMS[name]())
+                    prepared = {v: _prepared(views[v], tracer_params[name]) for v in traces}
+                    decision, again = check_stereo(prepared, {v: t.centerline for v, t in traces.items()}, fn, tracer_params[name])
                     if again is not None:
                         traces[decision.view] = again
                         rows[decision.view]["stereo"] = True
@@ -122,7 +129,7 @@ def main() -> None:
                     results[name].append(row)
                     if args.verbose:
                         print(name, _line(row), flush=True)
-    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, Frangi polarity auto, filter params {filter_params or 'defaults'}, MFMM, stop {args.stop})")
+    print(f"{len(results['geodesic'])} traces per tracer ({args.per_scenario} scenes x 2 views per scenario, {size[0]}x{size[1]}, Frangi polarity auto, filter params {filter_params or 'defaults'}, tracer params {dict(parse_assignments(args.tracer, '--tracer')) or 'defaults'}, MFMM, stop {args.stop})")
     print(f"{'tracer':12s} {'success':>8s} {'end med':>8s} {'end p90':>8s} {'2D mean':>8s} {'2D max':>8s} {'ms/trace':>9s}")
     for name, rows in results.items():
         ok = [r for r in rows if r["ok"]]
@@ -174,10 +181,10 @@ def _load_view(path: Path) -> View:
                     data["centerline"], tuple(int(v) for v in data["shape"]), valid if valid.size else None)
 
 
-def _prepared(view: View, params_type) -> PreparedView:
-    """A bench view as a tracer plugin's prepared view (the whole map, the default params)."""
+def _prepared(view: View, params) -> PreparedView:
+    """A bench view as a tracer plugin's prepared view (the whole map, the bench's params)."""
     return PreparedView(view.time, view.response, view.mask, np.asarray(view.tip, np.float64), view.valid,
-                        np.zeros(2), params_type())
+                        np.zeros(2), params)
 
 
 def _line(row: dict) -> str:
