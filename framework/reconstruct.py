@@ -106,10 +106,13 @@ def _theil_sen_at(s: np.ndarray, d: np.ndarray, at: np.ndarray) -> np.ndarray:
     ds = s[:, b] - s[:, a]
     with np.errstate(divide="ignore", invalid="ignore"):
         slopes = (d[:, b] - d[:, a]) / ds
-    slopes = np.where(ds > 0, slopes, np.nan)
-    with warnings.catch_warnings():  # a window without any slope (all at one arc position)
-        warnings.simplefilter("ignore", RuntimeWarning)
-        slope = np.nanmedian(np.where(np.isfinite(slopes), slopes, np.nan), axis=1)
+    finite = (ds > 0) & np.isfinite(slopes)
+    if finite.all():  # the common case: np.median gives what np.nanmedian would, ten times faster
+        slope = np.median(slopes, axis=1)
+    else:
+        with warnings.catch_warnings():  # a window without any slope (all at one arc position)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            slope = np.nanmedian(np.where(finite, slopes, np.nan), axis=1)
     slope = np.where(np.isfinite(slope), slope, 0.0)
     intercept = np.median(d - slope[:, None] * s, axis=1)
     return intercept + slope * at

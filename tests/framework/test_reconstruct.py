@@ -25,6 +25,7 @@ from suturekit.framework.calibration import Calibration
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.reconstruct import (
     ReconstructParams,
+    _theil_sen_at,
     polyline_length,
     reconstruct,
     robust_disparity_outliers,
@@ -229,3 +230,18 @@ def test_an_unsettled_ladder_skips_the_light_steps_only_for_noisy_dense_centreli
     # a clean thread whose bends shrink from the start: the flattest step, wherever it is
     clean = [0.002, 0.0015, 0.005, 0.004, 0.006, 0.004, 0.003]
     assert unsettled_smoothing_px(ladder, clean, dense=True) == 3.0
+
+
+def test_theil_sen_lines_take_the_nanmedian_path_only_where_a_slope_is_missing():
+    rng = np.random.default_rng(3)
+    s = np.sort(rng.normal(size=(20, 8)), axis=1) * 30.0
+    d = rng.normal(size=(20, 8)) * 5.0
+    at = rng.normal(size=20)
+    a, b = np.triu_indices(8, k=1)
+    slope = np.nanmedian((d[:, b] - d[:, a]) / (s[:, b] - s[:, a]), axis=1)
+    expected = np.median(d - slope[:, None] * s, axis=1) + slope * at
+    assert np.array_equal(_theil_sen_at(s, d, at), expected)  # the fast path: the same numbers
+    s[0, 1] = s[0, 0]  # two neighbours at one arc position: that slope is left out
+    keep = ~((a == 0) & (b == 1))
+    slope0 = np.median(((d[0, b] - d[0, a]) / (s[0, b] - s[0, a]))[keep])
+    assert _theil_sen_at(s, d, at)[0] == pytest.approx(np.median(d[0] - slope0 * s[0]) + slope0 * at[0])
