@@ -243,5 +243,5 @@ def test_theil_sen_lines_take_the_nanmedian_path_only_where_a_slope_is_missing()
     assert np.array_equal(_theil_sen_at(s, d, at), expected)  # the fast path: the same numbers
     s[0, 1] = s[0, 0]  # two neighbours at one arc position: that slope is left out
     keep = ~((a == 0) & (b == 1))
-    slope0 = np.median(((d[0, b] - d[0, a]) / (s[0, b] - s[0, a]))[keep])
+    slope0 = np.median((d[0, b[keep]] - d[0, a[keep]]) / (s[0, b[keep]] - s[0, a[keep]]))
     assert _theil_sen_at(s, d, at)[0] == pytest.approx(np.median(d[0] - slope0 * s[0]) + slope0 * at[0])
