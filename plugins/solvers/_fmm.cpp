@@ -543,6 +543,24 @@ py::array_t<int64_t> as_path(const std::vector<int64_t>& xs, const std::vector<i
   return out;
 }
 
+// The walks' step: the non-frozen pixel of ``ring`` (dx, dy offsets) round (x, y) with the
+// smallest M below ``best`` (the first of equals), into best, bx, by; they stay as they are when
+// there is none.
+template <typename Map>
+inline void least_on_ring(const Map& m, const std::vector<uint8_t>& frozen,
+                          const std::vector<std::pair<int64_t, int64_t>>& ring, int64_t x,
+                          int64_t y, double& best, int64_t& bx, int64_t& by) {
+  const int64_t h = m.shape(0), w = m.shape(1);
+  for (const auto& [dx, dy] : ring) {
+    const int64_t nx = x + dx, ny = y + dy;
+    if (nx >= 0 && nx < w && ny >= 0 && ny < h && !frozen[ny * w + nx] && m(ny, nx) < best) {
+      best = m(ny, nx);
+      bx = nx;
+      by = ny;
+    }
+  }
+}
+
 // Back propagation (Algorithm 2 lines 13-15) from (x, y): while no pixel of the (2 step + 1)^2
 // square around the current one has M <= 0, step to the non-frozen ring pixel (``ring``, (K, 2)
 // dx, dy in the walk's order) with the smallest M (the first of equals), then freeze the square.
@@ -588,14 +606,7 @@ py::tuple ring_walk(TimeArray time, int64_t x, int64_t y, int64_t step, OffsetAr
       }
       double best = kInf;
       int64_t bx = -1, by = -1;
-      for (const auto& [dx, dy] : offsets) {
-        const int64_t nx = x + dx, ny = y + dy;
-        if (nx >= 0 && nx < w && ny >= 0 && ny < h && !frozen[ny * w + nx] && m(ny, nx) < best) {
-          best = m(ny, nx);
-          bx = nx;
-          by = ny;
-        }
-      }
+      least_on_ring(m, frozen, offsets, x, y, best, bx, by);
       for (int64_t qy = y0; qy < y1; ++qy)
         std::fill(frozen.begin() + qy * w + x0, frozen.begin() + qy * w + x1, 1);
       if (bx < 0) break;
@@ -764,14 +775,7 @@ FrontWalk front_walk_core(const py::detail::unchecked_reference<double, 2>& t,
         by = cand_y[pick];
       }
     } else {
-      for (const auto& [dx, dy] : ring) {
-        const int64_t nx = x + dx, ny = y + dy;
-        if (nx >= 0 && nx < w && ny >= 0 && ny < h && !frozen[ny * w + nx] && t(ny, nx) < best) {
-          best = t(ny, nx);
-          bx = nx;
-          by = ny;
-        }
-      }
+      least_on_ring(t, frozen, ring, x, y, best, bx, by);
     }
     if (best > sorted_times[0] && bx >= 0 && best - t(y, x) > 0) increases.push_back(best - t(y, x));
     for (int64_t qy = std::max<int64_t>(y - step, 0); qy < std::min<int64_t>(y + step + 1, h); ++qy)
