@@ -77,6 +77,21 @@ def to_float(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float32) * np.float32(scale)
 
 
+# The unit value of each 8-bit level, computed as `to_float` computes it (a float32 product), so
+# a table look-up gives its result bit for bit without the whole image's float32 temporary.
+_UNIT_OF_UINT8 = np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)
+
+
+def unit_colour(image: np.ndarray) -> np.ndarray:
+    """`to_float` of ``image``, bit for bit; a uint8 image by one table look-up (`cv2.LUT`, one
+    pass instead of a conversion and a product over a 1920x1080x3 colour image's 25 MB)."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] > 4):
+        return to_float(image)
+    out = cv2.LUT(np.ascontiguousarray(image), _UNIT_OF_UINT8)
+    return out.reshape(image.shape)
+
+
 def _tip_window(image: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The image's pixels within `TIP_RING_RADII`[1] of the tip (x, y) (a square window, clipped
     to the image) and each one's squared distance from the tip; None when the window is empty."""
@@ -208,7 +223,7 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     if tip is None or image.ndim != 3 or image.shape[2] < 3:
         gray = to_gray(image)
         return gray, auto_polarity(gray, tip), None
-    colour = to_float(image[:, :, :3])
+    colour = unit_colour(image[:, :, :3])
     height, width = colour.shape[:2]
     window = _tip_window(colour, tip)
     if window is None:

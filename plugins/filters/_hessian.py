@@ -250,12 +250,39 @@ def multiscale_max(
         None if signs is None else np.ascontiguousarray(signs[window]),
     )
     bx0, by0, bx1, by1 = (int(v) for v in box)
-    inside = (slice(by0, by1), slice(bx0, bx1))
     inside_window = (slice(by0 - y0, by1 - y0), slice(bx0 - x0, bx1 - x0))
-    best, best_scale = np.zeros(gray.shape, np.float32), np.zeros(gray.shape, np.float32)
-    best[inside] = found[0][inside_window]
-    best_scale[inside] = found[1][inside_window]
-    return best, best_scale
+    return (
+        zero_padded(found[0][inside_window], box, gray.shape),
+        zero_padded(found[1][inside_window], box, gray.shape),
+    )
+
+
+def zero_padded(inside: np.ndarray, box: Box, shape: tuple[int, int]) -> np.ndarray:
+    """An array of ``shape`` holding ``inside`` in ``box`` (x0, y0, x1, y1) and 0 around it.
+    Only the surround is zeroed (not the whole image first, then overwritten: the box is most
+    of a rectified view)."""
+    x0, y0, x1, y1 = check_box(box, shape)
+    if inside.shape != (y1 - y0, x1 - x0):
+        raise ValueError(f"the box {box} holds {y1 - y0}x{x1 - x0} pixels, got {inside.shape}")
+    out = np.empty(shape, inside.dtype)
+    out[:y0].fill(0)
+    out[y1:].fill(0)
+    out[y0:y1, :x0].fill(0)
+    out[y0:y1, x1:].fill(0)
+    out[y0:y1, x0:x1] = inside
+    return out
+
+
+def clip_unit(response: np.ndarray, box: Box | None = None) -> np.ndarray:
+    """``response`` clipped to [0, 1] in place and returned; with a ``box`` (as `multiscale_max`
+    was given) only inside it, the rest being `multiscale_max`'s zeros already (a 1920x1080
+    view's box is some 60 % of it)."""
+    if box is None:
+        return np.clip(response, 0.0, 1.0, out=response)
+    x0, y0, x1, y1 = check_box(box, response.shape)
+    inside = response[y0:y1, x0:x1]
+    np.clip(inside, 0.0, 1.0, out=inside)
+    return response
 
 
 def _multiscale_max(

@@ -43,7 +43,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, as_gray, check_sigmas, multiscale_max, polarity_signs
+from ._hessian import HessianFilterParams, as_gray, check_sigmas, clip_unit, multiscale_max, polarity_signs
 
 GREY_LEVELS = 255.0  # C is expressed in 8-bit grey levels
 TINY = np.float32(1e-30)
@@ -129,7 +129,7 @@ def frangi(
                                   polarity == "bright", best, best_scale, signs)
 
     response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs, box)
-    np.clip(response, 0.0, 1.0, out=response)
+    clip_unit(response, box)
     return (response, scale) if return_scale else response
 
 

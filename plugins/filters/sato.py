@@ -28,7 +28,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Filter
 
 from . import _vesselness
-from ._hessian import HessianFilterParams, as_gray, check_sigmas, multiscale_max, polarity_signs
+from ._hessian import HessianFilterParams, as_gray, check_sigmas, clip_unit, multiscale_max, polarity_signs
 
 # sup of σ²·∂²(G_σ ∗ I) over images I with values in [0, 1]: the integral of (σ² G'')₊.
 STRONGEST_LINE = 2.0 * math.exp(-0.5) / math.sqrt(2.0 * math.pi)
@@ -72,7 +72,7 @@ def sato(
                                 best, best_scale, signs)
 
     response, scale = multiscale_max(gray, sigmas, response_at_scale, native_update if native else None, signs, box)
-    np.clip(response, 0.0, 1.0, out=response)
+    clip_unit(response, box)
     return (response, scale) if return_scale else response
 
 

@@ -163,6 +163,27 @@ def test_to_float_scales_by_dtype_and_keeps_the_channels():
     np.testing.assert_allclose(out, floats, atol=1e-7)
 
 
+@pytest.mark.parametrize("shape", [(16, 16), (4, 64, 3), (4, 64, 4), (4, 64, 1)])
+def test_unit_colour_is_to_float_bit_for_bit_on_every_8_bit_level(shape):
+    from suturekit.framework.imageops import to_float, unit_colour
+
+    levels = np.resize(np.arange(256, dtype=np.uint8), shape)  # every level, in every channel
+    out = unit_colour(levels)
+    assert out.dtype == np.float32 and out.shape == levels.shape
+    assert np.array_equal(out, to_float(levels))
+    bgra = np.resize(np.arange(256, dtype=np.uint8)[::-1], (8, 32, 4))
+    view = bgra[:, :, :3]  # not contiguous, as the contrast grey passes a BGRA image's colour
+    assert np.array_equal(unit_colour(view), to_float(view))
+
+
+def test_unit_colour_converts_other_dtypes_as_to_float_does():
+    from suturekit.framework.imageops import to_float, unit_colour
+
+    words = np.array([[0, 257, 65535]], np.uint16)
+    assert np.array_equal(unit_colour(words), to_float(words))
+    assert unit_colour(words)[0, 2] == 1.0
+
+
 def _segment(shape, start, end, width):
     """A float mask of a straight stroke (anti-aliased by a small blur)."""
     canvas = np.zeros(shape, np.uint8)

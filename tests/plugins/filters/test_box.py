@@ -83,3 +83,27 @@ def test_as_gray_takes_a_clean_grey_image_as_it_is_and_converts_the_rest():
                   (clean * 255).astype(np.uint8), clean.astype(np.float64), np.dstack([clean] * 3)):
         converted = _hessian.as_gray(image)
         assert converted.dtype == np.float32 and np.array_equal(converted, to_gray(image))
+
+
+def test_clip_unit_clips_inside_the_box_only():
+    values = np.linspace(-1.0, 2.0, 6 * 8, dtype=np.float32).reshape(6, 8)
+    clipped = _hessian.clip_unit(values.copy(), (2, 1, 6, 4))
+    inside = (slice(1, 4), slice(2, 6))
+    assert np.array_equal(clipped[inside], np.clip(values[inside], 0, 1))
+    outside = np.ones(values.shape, bool)
+    outside[inside] = False
+    assert np.array_equal(clipped[outside], values[outside])  # left as they were (multiscale_max's zeros)
+    whole = values.copy()
+    assert _hessian.clip_unit(whole) is whole and whole.min() == 0 and whole.max() == 1
+
+
+def test_zero_padded_puts_the_box_in_zeros():
+    inside = np.arange(1, 13, dtype=np.float32).reshape(3, 4)
+    out = _hessian.zero_padded(inside, (2, 1, 6, 4), (6, 8))
+    assert out.shape == (6, 8) and out.dtype == np.float32
+    assert np.array_equal(out[1:4, 2:6], inside)
+    assert np.count_nonzero(out) == inside.size  # every pixel outside the box is 0
+    edge = _hessian.zero_padded(inside, (4, 3, 8, 6), (6, 8))  # touching the bottom-right corner
+    assert np.array_equal(edge[3:, 4:], inside) and np.count_nonzero(edge) == inside.size
+    with pytest.raises(ValueError):
+        _hessian.zero_padded(inside, (2, 1, 5, 4), (6, 8))
