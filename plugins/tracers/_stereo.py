@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._centerline import polyline_length
+from ._centerline import _arc_length, polyline_length
 
 
 def row_agreement(a: np.ndarray, b: np.ndarray) -> float:
@@ -79,19 +79,14 @@ def ends_on_row(
     return kept
 
 
-def _weak_extension(
-    line: np.ndarray, old_length: float, old_line: np.ndarray, view: str,
-    response_along: Callable[[str, np.ndarray], np.ndarray], ratio: float,
-) -> bool:
+def _weak_extension(line: np.ndarray, old_length: float, added_response: Callable[[np.ndarray], np.ndarray],
+                    reference: float, ratio: float) -> bool:
     """Whether the part of ``line`` beyond ``old_length`` (arc) answers less than ``ratio``
-    times the median response along ``old_line``."""
-    steps = np.hypot(*np.diff(line, axis=0).T)
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    added = line[arc > old_length]
+    times ``reference`` (the median response along the view's old trace)."""
+    added = line[_arc_length(line) > old_length]
     if len(added) == 0:
         return False
-    reference = float(np.median(response_along(view, old_line)))
-    return float(np.mean(response_along(view, added))) < ratio * reference
+    return float(np.mean(added_response(added))) < ratio * reference
 
 
 @dataclass(frozen=True)
@@ -155,6 +150,7 @@ def stereo_retrace(
     reach = disparity_slack * abs(disparity) + disparity_margin_px
     before = row_agreement(lines["left"], lines["right"])
     options = []  # (view, row agreement, length, grows, end, payload)
+    reference: dict[str, float] = {}
     for view, other in (("left", "right"), ("right", "left")):
         guide = lines[other]
         row = float(guide[-1, 1])
@@ -174,7 +170,11 @@ def stereo_retrace(
             # only where the traces mostly agreed (it ran past the end, not astray)
             shares_enough = score >= before if grows else score > before >= past_agreement
             if shares_enough and grows and response_along is not None:
-                shares_enough = not _weak_extension(line, old_length, lines[view], view, response_along, weak_extension)
+                if view not in reference:  # the old trace's median response, once per view
+                    reference[view] = float(np.median(response_along(view, lines[view])))
+                shares_enough = not _weak_extension(
+                    line, old_length, lambda points, v=view: response_along(v, points), reference[view], weak_extension
+                )
             if shares_enough:
                 options.append((view, score, length, grows, end, payload))
     if not options:
