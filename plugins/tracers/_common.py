@@ -66,6 +66,7 @@ class TracerParams(Params):
     stereo_row_px: float = Field(20.0, gt=0, le=1000, description="with stereo_check: the ends' rows may differ by this much (px) before a view counts as astray (sound traces differ by a few: their end errors along the thread)")
     stereo_past_agreement: float = Field(0.8, ge=0, le=1, description="with stereo_check: a view is traced shorter (it ran past the end) only where the two traces shared at least this fraction of their rows (`row_agreement`; one that went astray from the tip shares few)")
     stereo_weak_extension: float = Field(0.2, ge=0, lt=1, description="with stereo_check: a view is traced longer only where the added part's mean response reaches this fraction of the median response along its old trace (both views can show a crease past the end; 0: not checked)")
+    stereo_uncut_junction: bool = Field(True, description="with stereo_check: a view traced again from the other view's end row whose new end the junction cut (junction_turn_deg) moves off that row is traced once more without that cut (the other view's end vouches for the way; a bend seen nearly edge-on looks like a corner, a shadow touching it like a line that joins)")
     anchor_tip: bool = Field(False, description="the centreline starts at the given tip (sub-pixel), as the tip detector placed it, not where the refined path's first point landed (the path starts from the tip's pixel and the ridge refinement and smoothing move its first points); off: the paper's back propagation down to the tip's pixel")
 
 

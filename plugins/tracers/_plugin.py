@@ -35,12 +35,13 @@ class PreparedView:
     offset: np.ndarray
     params: TracerParams
 
-    def trace(self, trace_fn: Callable[..., Trace], end: np.ndarray | None = None) -> Trace:
-        """``trace_fn`` on the window (from ``end``, image pixels, if given), its points in the
-        image's pixels."""
+    def trace(self, trace_fn: Callable[..., Trace], end: np.ndarray | None = None, **changes: Any) -> Trace:
+        """``trace_fn`` on the window (from ``end``, image pixels, if given; with ``params``
+        changed by ``changes``), its points in the image's pixels."""
+        params = self.params.model_copy(update=changes) if changes else self.params
         trace = trace_fn(
             self.time, self.response, self.mask, self.tip, valid=self.valid,
-            end=None if end is None else np.asarray(end, np.float64) - self.offset, **self.params.model_dump(),
+            end=None if end is None else np.asarray(end, np.float64) - self.offset, **params.model_dump(),
         )
         if not self.offset.any():
             return trace
@@ -85,12 +86,15 @@ def check_stereo(
         found = ends_on_row(v.time, v.response, mask, row - oy, (x_range[0] - ox, x_range[1] - ox))
         return [(int(x + ox), int(y + oy)) for x, y in found]
 
-    def retrace(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
+    def retrace(view: str, end: tuple[int, int], **changes: Any) -> tuple[np.ndarray, Trace] | None:
         try:
-            trace = prepared[view].trace(trace_fn, np.asarray(end, np.float64))
+            trace = prepared[view].trace(trace_fn, np.asarray(end, np.float64), **changes)
         except ReconstructionError:
             return None
         return trace.centerline, trace
+
+    def retrace_uncut(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
+        return retrace(view, end, junction_turn_deg=180.0)
 
     def response_along(view: str, points: np.ndarray) -> np.ndarray:
         v = prepared[view]
@@ -101,6 +105,7 @@ def check_stereo(
         row_px=params.stereo_row_px, past_agreement=params.stereo_past_agreement,
         response_along=response_along if params.stereo_weak_extension > 0 else None,
         weak_extension=params.stereo_weak_extension,
+        retrace_uncut=retrace_uncut if params.stereo_uncut_junction and params.junction_turn_deg < 180 else None,
     )
 
 

@@ -89,6 +89,14 @@ def _weak_extension(line: np.ndarray, old_length: float, added_response: Callabl
     return float(np.mean(added_response(added))) < ratio * reference
 
 
+def _other(view: str) -> str:
+    return "right" if view == "left" else "left"
+
+
+def _ends_on(line: np.ndarray, row: float, accept_px: float) -> bool:
+    return len(line) >= 2 and abs(line[-1, 1] - row) <= accept_px
+
+
 @dataclass(frozen=True)
 class StereoDecision:
     """What `stereo_retrace` decided: the view traced again (None: the views agree; "": they
@@ -115,6 +123,7 @@ def stereo_retrace(
     disparity_margin_px: float = 20.0,
     response_along: Callable[[str, np.ndarray], np.ndarray] | None = None,
     weak_extension: float = 0.2,
+    retrace_uncut: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None] | None = None,
 ) -> tuple[StereoDecision, Any]:
     """Check the two views' traces against each other and trace one again where they disagree.
 
@@ -140,8 +149,14 @@ def stereo_retrace(
     view's filter response at those points), a lengthening is not an option where the part
     beyond the old length answers less than ``weak_extension`` times the old trace's median
     response: both views can show a crease or a fold on the rows past the end, and a view that
-    stopped at the end would otherwise be lengthened onto it. Returns the decision and the
-    kept trace's payload, or None (keep both).
+    stopped at the end would otherwise be lengthened onto it. With ``retrace_uncut(view, end)``
+    (the same trace without the cut at a corner where another line joins), where no retrace will
+    do and the two traces shared fewer than ``past_agreement`` of their rows (a view went
+    astray, not past the end), those whose end the cuts moved off the row are traced that way
+    and weighed alike: the other view's end vouches for the way past the corner (a bend seen
+    nearly edge-on looks like a corner in one view, a shadow or crease touching it like a line
+    that joins). Returns the decision and the kept trace's
+    payload, or None (keep both).
     """
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
     if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
@@ -150,33 +165,41 @@ def stereo_retrace(
     reach = disparity_slack * abs(disparity) + disparity_margin_px
     before = row_agreement(lines["left"], lines["right"])
     options = []  # (view, row agreement, length, grows, end, payload)
+    cut_off = []  # (view, end): retraces whose end the cuts moved off the row
     reference: dict[str, float] = {}
-    for view, other in (("left", "right"), ("right", "left")):
-        guide = lines[other]
-        row = float(guide[-1, 1])
-        centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
+
+    def weigh(view: str, end: tuple[int, int], found: tuple[np.ndarray, Any] | None) -> None:
+        if found is None:
+            return
+        line, payload = found
+        guide = lines[_other(view)]
+        if not _ends_on(line, float(guide[-1, 1]), accept_px):
+            cut_off.append((view, end))
+            return
         old_length = polyline_length(lines[view])
-        for end in candidates(view, row, (centre - reach, centre + reach)):
-            found = retrace(view, end)
-            if found is None:
-                continue
-            line, payload = found
-            if len(line) < 2 or abs(line[-1, 1] - row) > accept_px:
-                continue
-            score, length = row_agreement(line, guide), polyline_length(line)
-            grows = length > old_length
-            # a longer trace may share as many rows as before (two traces can cover the same
-            # rows, one running past the end and back up); a shorter one must share more, and
-            # only where the traces mostly agreed (it ran past the end, not astray)
-            shares_enough = score >= before if grows else score > before >= past_agreement
-            if shares_enough and grows and response_along is not None:
-                if view not in reference:  # the old trace's median response, once per view
-                    reference[view] = float(np.median(response_along(view, lines[view])))
-                shares_enough = not _weak_extension(
-                    line, old_length, lambda points, v=view: response_along(v, points), reference[view], weak_extension
-                )
-            if shares_enough:
-                options.append((view, score, length, grows, end, payload))
+        score, length = row_agreement(line, guide), polyline_length(line)
+        grows = length > old_length
+        # a longer trace may share as many rows as before (two traces can cover the same
+        # rows, one running past the end and back up); a shorter one must share more, and
+        # only where the traces mostly agreed (it ran past the end, not astray)
+        shares_enough = score >= before if grows else score > before >= past_agreement
+        if shares_enough and grows and response_along is not None:
+            if view not in reference:  # the old trace's median response, once per view
+                reference[view] = float(np.median(response_along(view, lines[view])))
+            shares_enough = not _weak_extension(
+                line, old_length, lambda points: response_along(view, points), reference[view], weak_extension
+            )
+        if shares_enough:
+            options.append((view, score, length, grows, end, payload))
+
+    for view in ("left", "right"):
+        guide = lines[_other(view)]
+        centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
+        for end in candidates(view, float(guide[-1, 1]), (centre - reach, centre + reach)):
+            weigh(view, end, retrace(view, end))
+    if not options and retrace_uncut is not None and before < past_agreement:
+        for view, end in cut_off[:]:  # only where no retrace with the cuts will do, and a view went astray
+            weigh(view, end, retrace_uncut(view, end))
     if not options:
         return StereoDecision("", None, before, before), None
     top = max(o[1] for o in options)

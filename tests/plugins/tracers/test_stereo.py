@@ -231,3 +231,35 @@ def test_reconcile_is_off_with_stereo_check_false_and_keeps_agreeing_views(cls):
             stub = outputs["right"]["centerline"][:12]
             bad = {**outputs, "right": {**outputs["right"], "centerline": stub, "end": stub[-1]}}
             assert plugin.reconcile(bad, ctx) is bad
+
+
+def test_stereo_retrace_traces_past_a_junction_cut_only_where_no_retrace_will_do():
+    # the right view stopped at a sharp bend (row 100) where its junction cut fires: traced
+    # again from the left view's end row (150) the cut still moves the end off that row
+    lines = {"left": _line(200, 50, 300, 150), "right": _path((150, 50), (180, 100))}
+    ends = {"right": [(250, 150)], "left": [(230, 100)]}
+
+    def cut(view, end):
+        return (_path((150, 50), (180, 100)), ("cut", end)) if view == "right" else _from_tip(view, end)
+
+    def uncut(view, end):
+        return _path((150, 50), (180, 100), end), ("uncut", end)
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], cut, row_px=20, retrace_uncut=uncut)
+    assert decision.view == "right" and payload == ("uncut", (250, 150)) and decision.agreement_after == 1.0
+    # without the fallback no new trace is kept
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], cut, row_px=20)
+    assert decision.view == "" and payload is None
+    # a retrace with the cuts that will do is kept, and the uncut one is never asked for
+    def never(*_):
+        raise AssertionError("the cut retrace would do")
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=20, retrace_uncut=never)
+    assert decision.view == "right" and payload == ("right", (250, 150))
+    # where the two traces mostly agreed (one ran past the end), the cut is not undone
+    lines = {"left": _line(200, 50, 300, 150), "right": _path((150, 50), (250, 150), (252, 172))}
+    ends = {"right": [(250, 150)], "left": [(302, 172)]}
+    decision, payload = stereo_retrace(
+        lines, TIPS, lambda v, *a: ends[v], lambda v, e: (_line(*TIPS[v], 0, 0), e), row_px=20, retrace_uncut=never
+    )
+    assert decision.view == "" and payload is None
