@@ -188,6 +188,8 @@ def _refine_with_weak_crossings(disparity, interpolated, weak_crossings, row_noi
     variance = prior_px**2 + spread**2
     ok = np.abs(residual) <= 3.0 * np.sqrt(variance)
     rows, residual, variance, spread = rows[ok], residual[ok], variance[ok], spread[ok]
+    if len(rows) == 0:  # every crossing another part of the thread
+        return disparity
     # One crossing per point: the one closest to the interpolation.
     order = np.lexsort((np.abs(residual), rows))
     rows, residual, spread = rows[order], residual[order], spread[order]

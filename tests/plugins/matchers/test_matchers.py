@@ -294,3 +294,18 @@ def test_row_equal_does_not_pair_a_tip_off_the_rows_with_the_far_part_of_the_thr
     c, d = match_row_equal(left, right, keypoints=40, max_arc_gap=None)  # the unguarded rule
     wrong = (c[:, 0] - d[:, 0]) - true_disparity_at(left, true_d, c)
     assert abs(wrong[0]) > 50.0  # the tip paired with the far end
+
+
+def test_weak_crossings_far_from_the_interpolation_leave_it_unchanged():
+    # every grazing crossing lies far beyond three standard deviations (another part of the
+    # thread): nothing to pull towards, the interpolated disparities come back as they were
+    disparity = np.linspace(40.0, 44.0, 9)
+    interpolated = np.zeros(9, dtype=bool)
+    interpolated[3:6] = True
+    weak = (np.array([3, 4, 5]), np.array([90.0, 91.0, 92.0]), np.array([0.05, 0.05, 0.05]))
+    out = interpolated_module._refine_with_weak_crossings(disparity, interpolated, weak, row_noise=0.01, prior_px=1.0)
+    assert np.array_equal(out, disparity)
+    # one within reach is used
+    weak = (np.array([3, 4, 5]), np.array([90.0, 42.6, 92.0]), np.array([0.05, 0.05, 0.05]))
+    out = interpolated_module._refine_with_weak_crossings(disparity, interpolated, weak, row_noise=0.01, prior_px=1.0)
+    assert out[4] > disparity[4] and np.array_equal(np.delete(out, 4), np.delete(disparity, 4))
