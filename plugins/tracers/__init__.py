@@ -8,8 +8,10 @@
 
 Both weigh several candidate ends by how far their way down carries the thread
 (`longest_thread`), and end with the same sub-pixel centreline, cut where the thread stops
-(`refine_centerline`, `thread_extent`, `first_corner`, `junction_corner`, `locate_end`); the ways
-down are cleared of detours into blobs beside the thread (`cut_detours`). Once both views are
+(`refine_centerline`, `thread_extent`, `first_corner`, `junction_corner`, `locate_end`; a thread
+whose response has a ridge along each rim, a dark thread with a specular stripe, is centred
+between them: `twin_spread`, ``twin_ridges``); the ways down are cleared of detours into blobs
+beside the thread (`cut_detours`). Once both views are
 traced, the plugins check the two traces against each other (`stereo_check`): the other end lies
 on one rectified row in both views, and a view whose end is far off the other's end row is traced
 again from candidate ends on that row (`stereo_retrace`; `trace_front_back(..., end=...)` and
@@ -24,6 +26,7 @@ from ._centerline import (
     ridge_halfwidth,
     ridge_offsets,
     smooth_polyline,
+    twin_spread,
 )
 from ._common import Trace, TracerParams, valid_region
 from ._corner import branches_around, first_corner, junction_corner, turn_angles
@@ -71,6 +74,7 @@ __all__ = [
     "ridge_offsets",
     "ring_branches",
     "smooth_polyline",
+    "twin_spread",
     "thread_component",
     "thread_end",
     "thread_extent",

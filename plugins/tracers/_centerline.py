@@ -15,6 +15,8 @@ from scipy import ndimage
 from suturekit.framework.imageops import sample_cubic
 from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
+from ._twin import TWIN_MAX_SEPARATION_PX, TWIN_MIN_SHARE, twin_partner, twin_share
+
 
 def _arc_length(points: np.ndarray) -> np.ndarray:
     seg = np.hypot(*np.diff(points, axis=0).T) if len(points) > 1 else np.zeros(0)
@@ -90,22 +92,44 @@ def ridge_offsets(
     parabola through that maximum and its two neighbours gives the sub-pixel peak. Returns
     (offsets, valid): valid is False where no strict peak was found inside the window.
     """
+    offsets, profile = normal_profiles(points, normals, response, halfwidth, step)
+    return peak_offsets(profile, climb(profile), offsets, step)
+
+
+def normal_profiles(
+    points: np.ndarray, normals: np.ndarray, response: np.ndarray, halfwidth: float, step: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """``response`` sampled along each point's normal every ``step`` px over [-halfwidth,
+    halfwidth] (cubic): the offsets (2n+1,) and the profiles (N, 2n+1)."""
     n_side = max(int(np.ceil(halfwidth / step)), 1)
     offsets = np.arange(-n_side, n_side + 1) * step
     where = points[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-    profile = sample_cubic(response, where).astype(np.float64)  # (N, 2n+1)
-    rows = np.arange(len(points))
-    index = np.full(len(points), n_side)
-    for _ in range(2 * n_side):
+    return offsets, sample_cubic(response, where).astype(np.float64)
+
+
+def climb(profile: np.ndarray) -> np.ndarray:
+    """For each profile (row), the index of the local maximum reached by climbing from the middle."""
+    count = profile.shape[1]
+    rows = np.arange(len(profile))
+    index = np.full(len(profile), count // 2)
+    for _ in range(count - 1):
         left = profile[rows, np.maximum(index - 1, 0)]
-        right = profile[rows, np.minimum(index + 1, 2 * n_side)]
+        right = profile[rows, np.minimum(index + 1, count - 1)]
         here = profile[rows, index]
         move = np.where((right > here) & (right >= left), 1, np.where(left > here, -1, 0))
         if not move.any():
             break
-        index = np.clip(index + move, 0, 2 * n_side)
-    inner = (index > 0) & (index < 2 * n_side)
-    i = np.clip(index, 1, 2 * n_side - 1)
+        index = np.clip(index + move, 0, count - 1)
+    return index
+
+
+def peak_offsets(profile: np.ndarray, index: np.ndarray, offsets: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sub-pixel offset of the peak at ``index`` in each profile (a parabola through it and
+    its two neighbours) and whether it is a strict peak inside the window."""
+    rows = np.arange(len(profile))
+    last = profile.shape[1] - 1
+    inner = (index > 0) & (index < last)
+    i = np.clip(index, 1, last - 1)
     a, b, c = profile[rows, i - 1], profile[rows, i], profile[rows, i + 1]
     curvature = a - 2 * b + c
     valid = inner & (curvature < 0) & (b > 0)
@@ -132,6 +156,7 @@ def refine_centerline(
     smoothing: float = 2.0,
     halfwidth: float = 6.0,
     iterations: int = 2,
+    twins: bool = False,
 ) -> np.ndarray:
     """Move a traced pixel path onto the thread's centreline with sub-pixel accuracy.
 
@@ -143,6 +168,11 @@ def refine_centerline(
     3. the moved points are smoothed again and resampled; steps 2-3 repeat ``iterations`` times,
        the later passes with a narrower window since the points are already close.
 
+    With ``twins``, a thread whose profiles mostly show a second ridge beside the first (a ridge
+    along each rim: `_twin`) is decided on in the first pass, and its samples move to the middle
+    of their two ridges (those without a second ridge take the offset interpolated from their
+    neighbours); the later passes' windows still hold both ridges.
+
     Returns the centreline (M, 2) float64, ordered as ``path``.
     """
     points = np.asarray(path, dtype=np.float64).reshape(-1, 2)
@@ -151,16 +181,55 @@ def refine_centerline(
     points = resample_polyline(points, spacing)
     points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
     window = float(halfwidth)
+    twin: bool | None = None if twins else False
+    spread = 0.0
     for _ in range(max(iterations, 0)):
         if len(points) < 3:
             break
         normals = unit_normals(smooth_polyline(points, 2.0 / spacing))
-        offsets, valid = ridge_offsets(points, normals, response, window)
+        if twin is False:
+            offsets, valid = ridge_offsets(points, normals, response, window)
+        else:
+            offsets, valid, twin, spread = _twin_offsets(points, normals, response, window, twin)
         offsets = _fill_invalid(offsets, valid)
         points = points + offsets[:, None] * normals
         points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
-        window = max(2.0, window / 2)
+        window = max(2.0, window / 2, spread + 2.0)
     return points
+
+
+def _twin_offsets(
+    points: np.ndarray, normals: np.ndarray, response: np.ndarray, window: float, twin: bool | None, step: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray, bool, float]:
+    """`ridge_offsets` that, for a thread of twin ridges (``twin`` True, or None: decided here by
+    `TWIN_MIN_SHARE`), gives the middle of each profile's two ridges; also the decision and the
+    median half-distance between the ridges (0 for one ridge)."""
+    grid, profile = normal_profiles(points, normals, response, max(window, TWIN_MAX_SEPARATION_PX), step)
+    lo = int(np.searchsorted(grid, -window - 1e-9))
+    inner = profile[:, lo : len(grid) - lo]  # the window the single-ridge rule climbs in
+    index = climb(inner) + lo
+    first, valid = peak_offsets(profile, index, grid, step)
+    partner = twin_partner(profile, index, step)
+    if twin is None:
+        twin = twin_share(partner, valid) >= TWIN_MIN_SHARE
+    if not twin:
+        single, valid = peak_offsets(inner, index - lo, grid[lo : len(grid) - lo], step)
+        return single, valid, False, 0.0
+    second, valid_second = peak_offsets(profile, np.maximum(partner, 0), grid, step)
+    both = valid & valid_second & (partner >= 0)
+    spread = float(np.median(np.abs(second[both] - first[both])) / 2) if both.any() else 0.0
+    return 0.5 * (first + second), both, True, spread
+
+
+def twin_spread(centerline: np.ndarray, response: np.ndarray, step: float = 0.5) -> float:
+    """Half the distance between a thread's twin ridges across its refined centreline (`_twin`):
+    the median over the profiles that show them, where at least `TWIN_MIN_SHARE` of them do;
+    0 for a thread with one ridge."""
+    points = np.asarray(centerline, dtype=np.float64)
+    if len(points) < 3:
+        return 0.0
+    normals = unit_normals(smooth_polyline(points, 2.0))
+    return _twin_offsets(points, normals, response, TWIN_MAX_SEPARATION_PX, None, step)[3]
 
 
 def ridge_halfwidth(
@@ -189,6 +258,15 @@ def ridge_halfwidth(
     return float(np.median(widths)) / 2
 
 
+def _along(response: np.ndarray, points: np.ndarray, normals: np.ndarray | None, across_px: float) -> np.ndarray:
+    """The response at the points (cubic), or with ``across_px`` > 0 the higher of the two read
+    that far to either side along the normals."""
+    if across_px <= 0 or normals is None:
+        return sample_cubic(response, points)
+    shift = across_px * normals
+    return np.maximum(sample_cubic(response, points - shift), sample_cubic(response, points + shift))
+
+
 def locate_end(
     centerline: np.ndarray,
     response: np.ndarray,
@@ -201,6 +279,7 @@ def locate_end(
     hold_px: float = 2.0,
     step: float = 0.25,
     last_fall: bool = False,
+    across_px: float = 0.0,
 ) -> np.ndarray:
     """Place the far end of a centreline where the thread ends along its axis.
 
@@ -226,7 +305,8 @@ def locate_end(
     ref = (s >= length - search_px - reference_px) & (s <= length - search_px)
     if ref.sum() < 3:
         ref = np.ones(len(points), dtype=bool)
-    values = sample_cubic(response, points)
+    normals = unit_normals(smooth_polyline(points, 2.0)) if (inset > 0 or across_px > 0) else None
+    values = _along(response, points, normals, across_px)
     ridge = float(np.median(values[ref]))
     if ridge <= 0:
         return points.copy()
@@ -241,7 +321,13 @@ def locate_end(
     axis[inside, 0] = np.interp(axis_s[inside], s, points[:, 0])
     axis[inside, 1] = np.interp(axis_s[inside], s, points[:, 1])
     axis[~inside] = points[-1] + (axis_s[~inside] - length)[:, None] * tangent
-    profile = sample_cubic(response, axis)
+    axis_normals = None
+    if normals is not None and across_px > 0:
+        axis_normals = np.empty_like(axis)
+        axis_normals[inside, 0] = np.interp(axis_s[inside], s, normals[:, 0])
+        axis_normals[inside, 1] = np.interp(axis_s[inside], s, normals[:, 1])
+        axis_normals[~inside] = normals[-1]
+    profile = _along(response, axis, axis_normals, across_px)
     above = profile >= threshold
     start = int(np.searchsorted(axis_s, max(length - search_px, 0.0)))
     if not above[start]:
@@ -267,7 +353,6 @@ def locate_end(
     v0, v1 = profile[j - 1], profile[j]
     end_s = axis_s[j - 1] + ((v0 - threshold) / (v0 - v1) if v0 != v1 else 0.0) * step
     if inset > 0:
-        normals = unit_normals(smooth_polyline(points, 2.0))
         rho = ridge_halfwidth(points[ref], normals[ref], response, level=level)
         end_s = max(end_s - inset * rho, axis_s[start])
     if end_s <= length:

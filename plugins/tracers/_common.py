@@ -10,7 +10,7 @@ from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
-from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline
+from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline, twin_spread
 from ._corner import first_corner, junction_corner
 from ._detour import cut_detours
 from ._extent import thread_extent
@@ -47,6 +47,7 @@ class TracerParams(Params):
     keypoints: int | None = Field(None, ge=2, description="if set, resample the centreline to exactly this many key points (Algorithm 2 line 16)")
     smoothing_px: float = Field(2.0, ge=0, le=20, description="Gaussian smoothing along the centreline, σ in px")
     halfwidth_px: float = Field(6.0, gt=0, le=30, description="half-width (px) of the response profile sampled across the thread to find its ridge")
+    twin_ridges: bool = Field(True, description="a thread whose response mostly shows a ridge along each rim and a valley between (a dark thread with a specular stripe on its axis) is centred between the two, and its end found on the rims (`_twin`); off: the nearest ridge, as for any thread")
     on_level: float = Field(0.4, ge=0, lt=1, description="a point counts as off the thread where the filter response is below this fraction of the thread's ridge level, and end candidates must reach it (0: the mask alone)")
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
     end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: a clean rounded end; 2.75, measured on the synthetic scenes: the entry hole darkens past the end; 0: where it falls)")
@@ -179,7 +180,7 @@ def finish(
     if off > p.max_off_thread:
         raise ReconstructionError(f"the traced path leaves the thread ({off:.0%} of it off the mask)")
     centerline = refine_centerline(
-        contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px
+        contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px, twins=p.twin_ridges
     )
     if p.hook_px > 0 and len(centerline) > 2:
         length = polyline_length(centerline)
@@ -194,7 +195,9 @@ def finish(
         last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening, fade=p.tail_fade)
         centerline = centerline[: last + 1]
     if p.end_level > 0:
-        centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall)
+        spread = twin_spread(centerline, response) if p.twin_ridges else 0.0
+        centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall,
+                                across_px=spread)
     if p.anchor_tip and tip is not None:
         centerline = start_at(centerline, tip)
     length = polyline_length(centerline)
