@@ -46,13 +46,15 @@ def _rows(line: np.ndarray) -> np.ndarray:
 
 def ends_on_row(
     time: np.ndarray, response: np.ndarray, mask: np.ndarray, row: float, x_range: tuple[float, float],
-    *, row_tolerance: int = 2, count: int = 6,
+    *, row_tolerance: int = 2, count: int = 6, long_run_px: int = 12,
 ) -> list[tuple[int, int]]:
     """Candidate ends on a rectified ``row``: the mask pixels the front reached (finite
     ``time``) within ``row_tolerance`` rows of it and within ``x_range`` (x0, x1), one per run
     of such pixels along each row — the one with the strongest response, where the thread
     crosses; of the band's rows one per crossing (a few columns apart), the nearest the row of
-    equals — the ``count`` strongest first."""
+    equals — the ``count`` strongest first. A run longer than ``long_run_px`` (the thread runs
+    along the row there, and its end can lie anywhere along the run) also gives its two end
+    pixels, ranked with its strongest."""
     height, width = time.shape
     y0, y1 = max(int(np.floor(row)) - row_tolerance, 0), min(int(np.ceil(row)) + row_tolerance + 1, height)
     x0, x1 = max(int(np.floor(x_range[0])), 0), min(int(np.ceil(x_range[1])) + 1, width)
@@ -68,6 +70,8 @@ def ends_on_row(
             values = response[y0 + dy, x0 + run]
             best = int(run[int(np.argmax(values))])
             found.append((float(values.max()), abs(y0 + dy - row), x0 + best, y0 + dy))
+            if len(run) > long_run_px:  # the thread runs along the row: its end may be either end of the run
+                found += [(float(values.max()), abs(y0 + dy - row), x0 + int(x), y0 + dy) for x in (run[0], run[-1])]
     found.sort(key=lambda f: (-f[0], f[1]))  # the strongest first, of equals the nearest the row
     kept: list[tuple[int, int]] = []
     for _, _, x, y in found:

@@ -46,6 +46,21 @@ def test_ends_on_row_gives_one_pixel_per_crossing_within_the_columns():
     assert ends_on_row(time, response, mask, 500.0, (0, 119)) == []
 
 
+def test_ends_on_row_gives_both_ends_of_a_stretch_along_the_row():
+    # the thread's last 40 px run along row 30; its end (x = 80) is the run's far end, not where
+    # the response peaks (x = 55)
+    shape = (60, 120)
+    line = dense_polyline(np.array([[30.0, 5.0], [40.0, 30.0], [80.0, 30.0]]))
+    response = ridge_response(shape, line, 1.2) * (1.0 - 0.3 * np.abs(np.arange(120) - 55) / 60)[None, :]
+    mask = response > 0.2
+    time = np.zeros(shape)
+    found = ends_on_row(time, response, mask, 30.0, (0, 119))
+    xs = sorted(x for x, _ in found)
+    assert any(abs(x - 80) <= 2 for x in xs) and any(abs(x - 55) <= 2 for x in xs)
+    # a short crossing gives its strongest pixel only
+    assert len(ends_on_row(time, response, mask, 12.0, (0, 119))) == 1
+
+
 def _line(x0, y0, x1, y1, n=100):
     return np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
 
