@@ -117,10 +117,10 @@ def main() -> None:
                 if args.stereo and len(traces) == 2:
                     # both views of the pair checked against each other, as the tracer plugins do
                     prepared = {v: _prepared(views[v], tracer_params[name]) for v in traces}
-                    decision, again = check_stereo(prepared, {v: t.centerline for v, t in traces.items()}, fn, tracer_params[name])
-                    if again is not None:
-                        traces[decision.view] = again
-                        rows[decision.view]["stereo"] = True
+                    _, again = check_stereo(prepared, {v: t.centerline for v, t in traces.items()}, fn, tracer_params[name])
+                    for view_name, trace in again.items():
+                        traces[view_name] = trace
+                        rows[view_name]["stereo"] = True
                 for view_name, trace in traces.items():
                     row = rows[view_name]
                     row.update(scores(trace, views[view_name]))

@@ -13,9 +13,9 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import sample_bilinear
+from ._centerline import polyline_length, sample_bilinear
 from ._common import Trace, TracerParams, reached_window, valid_region
-from ._stereo import StereoDecision, ends_on_row, stereo_retrace
+from ._stereo import StereoDecision, ends_on_row, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
 log = logging.getLogger(__name__)
@@ -73,11 +73,13 @@ def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> Prep
 def check_stereo(
     prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], trace_fn: Callable[..., Trace],
     params: TracerParams,
-) -> tuple[StereoDecision, Trace | None]:
+) -> tuple[StereoDecision, dict[str, Trace]]:
     """The two views' traces (``centerlines``, image pixels) checked against each other
     (`stereo_retrace`, with ``params``' ``stereo_row_px`` and ``stereo_past_agreement``); a view
     that went astray is traced again by ``trace_fn`` on its ``prepared`` inputs from the other
-    view's end row (`ends_on_row`). Returns the decision and the new trace (None: keep both)."""
+    view's end row (`ends_on_row`); with ``stereo_past_end``, after a view was lengthened the
+    other may be traced shorter (`shorten_past_end`). Returns the decision and the new traces
+    by view (empty: keep both)."""
 
     def candidates(view: str, row: float, x_range: tuple[float, float]) -> list[tuple[int, int]]:
         v = prepared[view]
@@ -100,13 +102,25 @@ def check_stereo(
         v = prepared[view]
         return sample_bilinear(v.response, np.asarray(points, np.float64) - v.offset)
 
-    return stereo_retrace(
-        centerlines, {v: prepared[v].tip + prepared[v].offset for v in VIEWS}, candidates, retrace,
+    tips = {v: prepared[v].tip + prepared[v].offset for v in VIEWS}
+    decision, trace = stereo_retrace(
+        centerlines, tips, candidates, retrace,
         row_px=params.stereo_row_px, past_agreement=params.stereo_past_agreement,
         response_along=response_along if params.stereo_weak_extension > 0 else None,
         weak_extension=params.stereo_weak_extension,
         retrace_uncut=retrace_uncut if params.stereo_uncut_junction and params.junction_turn_deg < 180 else None,
     )
+    if trace is None:
+        return decision, {}
+    traces = {decision.view: trace}
+    if params.stereo_past_end and polyline_length(trace.centerline) > polyline_length(centerlines[decision.view]):
+        # the other view lengthened to this one's end row: this one may have run past the end
+        other = "right" if decision.view == "left" else "left"
+        lines = {**centerlines, decision.view: trace.centerline}
+        _, shorter = shorten_past_end(lines, tips, other, candidates, retrace, past_agreement=params.stereo_past_agreement)
+        if shorter is not None:
+            traces[other] = shorter
+    return decision, traces
 
 
 def trace_outputs(trace: Trace) -> dict[str, Any]:
@@ -149,14 +163,15 @@ class TracerPlugin(Tracer):
         p: TracerParams = self.params  # type: ignore[assignment]
         if not p.stereo_check or set(prepared) != set(VIEWS):
             return outputs
-        decision, trace = check_stereo(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, type(self).trace_function, p)
+        decision, traces = check_stereo(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, type(self).trace_function, p)
         if decision.view is not None:
             log.info("stage '%s': the two ends' rows differ by more than %g px; %s (rows shared %.2f -> %.2f)",
                      ctx.stage, p.stereo_row_px,
-                     f"{decision.view} traced again from the other view's end row" if trace is not None else "no new trace kept",
+                     f"{', '.join(traces)} traced again from the other view's end row" if traces else "no new trace kept",
                      decision.agreement_before, decision.agreement_after)
-        if trace is not None:
-            ctx.log("astray_centerline", outputs[decision.view]["centerline"], view=decision.view)  # what was replaced
+        if traces:
             outputs = dict(outputs)
-            outputs[decision.view] = trace_outputs(trace)
+            for view, trace in traces.items():
+                ctx.log("astray_centerline", outputs[view]["centerline"], view=view)  # what was replaced
+                outputs[view] = trace_outputs(trace)
         return outputs

@@ -211,3 +211,48 @@ def stereo_retrace(
     # of the traces sharing (nearly) the most rows: one that lengthens a view, the longest
     view, score, _, _, end, payload = max(near, key=lambda o: (o[3], o[2] if o[3] else o[1]))
     return StereoDecision(view, end, before, score), payload
+
+
+def shorten_past_end(
+    centerlines: dict[str, np.ndarray],
+    tips: dict[str, np.ndarray],
+    view: str,
+    candidates: Callable[[str, float, tuple[float, float]], list[tuple[int, int]]],
+    retrace: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None],
+    *,
+    min_shortening_px: float = 20.0,
+    past_agreement: float = 0.8,
+    agreement_tie: float = 0.005,
+    accept_px: float = 8.0,
+    disparity_slack: float = 0.25,
+    disparity_margin_px: float = 20.0,
+) -> tuple[tuple[int, int] | None, Any]:
+    """After `stereo_retrace` lengthened the other view to ``view``'s end row, ``view`` itself
+    may have run past the end: both views can go wrong at once, one stopping short and the
+    other running on, and once the short one reaches the end, their end rows agree. ``view``
+    is traced again from candidate ends on the other view's (new) end row; a new trace is kept
+    if it ends on that row, is at least ``min_shortening_px`` shorter than before (not a few
+    px of end jitter) and shares more rows with the other view than before (by
+    ``agreement_tie``), where the two already shared ``past_agreement`` of them. Returns the
+    end it was traced from and its payload, or (None, None)."""
+    lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
+    guide = lines[_other(view)]
+    row = float(guide[-1, 1])
+    before = row_agreement(lines[view], guide)
+    if before < past_agreement:
+        return None, None
+    disparity = float(tips["left"][0] - tips["right"][0])
+    reach = disparity_slack * abs(disparity) + disparity_margin_px
+    centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity
+    old_length = polyline_length(lines[view])
+    best: tuple[float, tuple[int, int], Any] | None = None
+    for end in candidates(view, row, (centre - reach, centre + reach)):
+        found = retrace(view, end)
+        if found is None or not _ends_on(found[0], row, accept_px):
+            continue
+        line, payload = found
+        score = row_agreement(line, guide)
+        if polyline_length(line) <= old_length - min_shortening_px and score > before + agreement_tie:
+            if best is None or score > best[0]:
+                best = (score, end, payload)
+    return (None, None) if best is None else (best[1], best[2])

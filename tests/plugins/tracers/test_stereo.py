@@ -278,3 +278,23 @@ def test_stereo_retrace_traces_past_a_junction_cut_only_where_no_retrace_will_do
         lines, TIPS, lambda v, *a: ends[v], lambda v, e: (_line(*TIPS[v], 0, 0), e), row_px=20, retrace_uncut=never
     )
     assert decision.view == "" and payload is None
+
+
+def test_shorten_past_end_cuts_a_view_that_ran_past_the_end_once_the_other_reached_it():
+    from suturekit.plugins.tracers._stereo import shorten_past_end
+
+    # the thread ends on row 150; the right view (just lengthened) ends there, the left one
+    # ran on down a crease to row 168 and back up to row 153: their end rows agree within 3
+    lines = {"left": _path((200, 50), (300, 150), (318, 168), (340, 153)), "right": _path((150, 50), (250, 150))}
+    ends = {"left": [(300, 150), (343, 150)]}
+    decision_end, payload = shorten_past_end(lines, TIPS, "left", lambda v, *a: ends[v], _from_tip)
+    assert decision_end == (300, 150) and payload == ("left", (300, 150))
+    # on rows the other view shares, the overshoot is not told from a stretch along the row
+    lines = {"left": _path((200, 50), (300, 150), (360, 150), (355, 145)), "right": _path((150, 50), (250, 150))}
+    assert shorten_past_end(lines, TIPS, "left", lambda v, *a: ends[v], _from_tip) == (None, None)
+    # a few px of end jitter is not cut
+    lines = {"left": _path((200, 50), (300, 150), (310, 152)), "right": _path((150, 50), (250, 150))}
+    assert shorten_past_end(lines, TIPS, "left", lambda v, *a: ends[v], _from_tip) == (None, None)
+    # nor a view that shared few rows with the other (it went astray, not past the end)
+    lines = {"left": _path((200, 50), (210, 60), (400, 60), (300, 150)), "right": _path((150, 50), (250, 150))}
+    assert shorten_past_end(lines, TIPS, "left", lambda v, *a: ends[v], _from_tip, past_agreement=0.99) == (None, None)
