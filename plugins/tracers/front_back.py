@@ -146,7 +146,8 @@ def trace_front_back(
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:
         raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
-    far = thread_end(time, response, mask, thread, GeodesicParams(on_level=p.on_level)) if p.extend or p.candidates else None
+    far_params = GeodesicParams(on_level=p.on_level, fade_relays=p.fade_relays, fade_floor=p.fade_floor)
+    far = thread_end(time, response, mask, thread, far_params) if p.extend or p.candidates else None
     if p.extend:
         end = _extend_along_thread(time, far, end, step)
     contour = way_down(end)

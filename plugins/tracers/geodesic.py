@@ -85,7 +85,60 @@ def thread_end(
     if len(ys) == 0:
         return None
     best = int(np.argmax(time[ys, xs]))
-    return int(xs[best]), int(ys[best])
+    end = int(xs[best]), int(ys[best])
+    return relay_thread_end(time, response, mask, thread, p, end) if p.fade_relays > 0 else end
+
+
+def relay_thread_end(
+    time: np.ndarray, response: np.ndarray, mask: np.ndarray, thread, p: GeodesicParams, end: tuple[int, int],
+) -> tuple[int, int]:
+    """The far end carried on along a thread that fades (a dark scene lit from one side).
+
+    A thread pixel must answer ``on_level`` times the ridge level at the tip (`thread_end`), so
+    the last stretch of a thread that fades towards its far end does not count. Up to
+    ``fade_relays`` times, the ridge level and pace are measured again within ``near_tip_px`` of
+    the end found (the thread pixels the front reached no later), and the thread pixels reached
+    later that answer ``on_level`` times that level, at most ``max_slowdown`` times slower than
+    that pace and within the background budget, give a later end: a gradual fade is followed, a
+    step down onto fainter clutter is not. A relay stops where the level there is no lower than
+    the tip's (nothing faded), below ``fade_floor`` of it, or nothing later qualifies."""
+    near = _near_tip(time, response, mask, thread, p)
+    if near is None:
+        return end
+    _, tip_ridge, budget = near
+    height, width = time.shape
+    r = p.near_tip_px
+    reached = thread.pixels & np.isfinite(time)
+    for _ in range(p.fade_relays):
+        ex, ey = end
+        x0, y0 = max(ex - r, 0), max(ey - r, 0)
+        ys, xs = np.nonzero(reached[y0 : min(ey + r + 1, height), x0 : min(ex + r + 1, width)])
+        xs, ys = xs + x0, ys + y0
+        earlier = time[ys, xs] <= time[ey, ex]
+        if earlier.sum() < 5:
+            break
+        xs, ys = xs[earlier], ys[earlier]
+        ridge = float(np.quantile(response[ys, xs], 0.9))
+        if not p.fade_floor * tip_ridge <= ridge < tip_ridge:
+            break
+        slope = arrival_slope(time, xs, ys)
+        slope = slope[np.isfinite(slope) & (slope > 0)]
+        if len(slope) == 0:
+            break
+        pace = float(np.quantile(slope, 0.25))
+        ys, xs = np.nonzero(reached)
+        t = time[ys, xs]
+        later = (t > time[ey, ex]) & (t < budget) & (response[ys, xs] >= p.on_level * ridge)
+        xs, ys = xs[later], ys[later]
+        steady = arrival_slope(time, xs, ys) <= p.max_slowdown * pace
+        xs, ys = xs[steady], ys[steady]
+        if len(xs) == 0:
+            break
+        best = int(np.argmax(time[ys, xs]))
+        if abs(int(xs[best]) - ex) + abs(int(ys[best]) - ey) < 2:
+            break
+        end = int(xs[best]), int(ys[best])
+    return end
 
 
 def trace_geodesic(
