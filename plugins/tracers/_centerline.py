@@ -175,9 +175,19 @@ def refine_centerline(
 
     Returns the centreline (M, 2) float64, ordered as ``path``.
     """
+    return refine_with_spread(path, response, spacing=spacing, smoothing=smoothing, halfwidth=halfwidth,
+                              iterations=iterations, twins=twins)[0]
+
+
+def refine_with_spread(
+    path: np.ndarray, response: np.ndarray, *, spacing: float = 1.0, smoothing: float = 2.0, halfwidth: float = 6.0,
+    iterations: int = 2, twins: bool = False,
+) -> tuple[np.ndarray, float]:
+    """`refine_centerline`, and half the distance between the twin ridges it centred the thread
+    between (0 for a thread of one ridge; `twin_spread`)."""
     points = np.asarray(path, dtype=np.float64).reshape(-1, 2)
     if len(points) < 2:
-        return points.copy()
+        return points.copy(), 0.0
     points = resample_polyline(points, spacing)
     points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
     window = float(halfwidth)
@@ -195,7 +205,7 @@ def refine_centerline(
         points = points + offsets[:, None] * normals
         points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
         window = max(2.0, window / 2, spread + 2.0)
-    return points
+    return points, spread
 
 
 def _twin_offsets(

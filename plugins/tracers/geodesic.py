@@ -109,6 +109,7 @@ def relay_thread_end(
     height, width = time.shape
     r = p.near_tip_px
     reached = thread.pixels & np.isfinite(time)
+    later_pool = None  # the thread pixels a relay may reach (within the budget), found once
     for _ in range(p.fade_relays):
         ex, ey = end
         x0, y0 = max(ex - r, 0), max(ey - r, 0)
@@ -126,12 +127,13 @@ def relay_thread_end(
         if len(slope) == 0:
             break
         pace = float(np.quantile(slope, 0.25))
-        ys, xs = np.nonzero(reached)
-        t = time[ys, xs]
-        later = (t > time[ey, ex]) & (t < budget) & (response[ys, xs] >= p.on_level * ridge)
-        xs, ys = xs[later], ys[later]
-        steady = arrival_slope(time, xs, ys) <= p.max_slowdown * pace
-        xs, ys = xs[steady], ys[steady]
+        if later_pool is None:
+            pool_ys, pool_xs = np.nonzero(reached & (time < budget))
+            later_pool = (pool_xs, pool_ys, time[pool_ys, pool_xs], response[pool_ys, pool_xs],
+                          arrival_slope(time, pool_xs, pool_ys))
+        pool_xs, pool_ys, pool_t, pool_response, pool_slope = later_pool
+        later = (pool_t > time[ey, ex]) & (pool_response >= p.on_level * ridge) & (pool_slope <= p.max_slowdown * pace)
+        xs, ys = pool_xs[later], pool_ys[later]
         if len(xs) == 0:
             break
         best = int(np.argmax(time[ys, xs]))
