@@ -15,7 +15,13 @@ from scipy import ndimage
 from suturekit.framework.imageops import sample_cubic
 from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part of this module's surface
 
-from ._twin import TWIN_MAX_SEPARATION_PX, TWIN_MIN_SHARE, twin_partner, twin_share
+from ._twin import (
+    TWIN_MAX_SEPARATION_PX,
+    TWIN_MIN_SHARE,
+    TWIN_SPREAD_TOLERANCE,
+    twin_partner,
+    twin_share,
+)
 
 
 def _arc_length(points: np.ndarray) -> np.ndarray:
@@ -227,7 +233,13 @@ def _twin_offsets(
         return single, valid, False, 0.0
     second, valid_second = peak_offsets(profile, np.maximum(partner, 0), grid, step)
     both = valid & valid_second & (partner >= 0)
-    spread = float(np.median(np.abs(second[both] - first[both])) / 2) if both.any() else 0.0
+    if not both.any():
+        return first, np.zeros_like(both), True, 0.0
+    half = np.abs(second - first) / 2
+    spread = float(np.median(half[both]))
+    # a partner at another distance than the thread's rims (a shadow, a crossing line beside
+    # one stretch) would pull the sample off the axis: those take their neighbours' offsets
+    both &= np.abs(half - spread) <= TWIN_SPREAD_TOLERANCE * spread + step
     return 0.5 * (first + second), both, True, spread
 
 
@@ -275,6 +287,13 @@ def _along(response: np.ndarray, points: np.ndarray, normals: np.ndarray | None,
         return sample_cubic(response, points)
     shift = across_px * normals
     return np.maximum(sample_cubic(response, points - shift), sample_cubic(response, points + shift))
+
+
+def rim_response(line: np.ndarray, response: np.ndarray, across_px: float) -> np.ndarray:
+    """Along a polyline with twin ridges ``across_px`` to either side (`twin_spread`), the higher
+    of the two responses read there (cubic), not the valley on its axis."""
+    points = np.asarray(line, dtype=np.float64).reshape(-1, 2)
+    return _along(response, points, unit_normals(smooth_polyline(points, 2.0)), across_px)
 
 
 def locate_end(

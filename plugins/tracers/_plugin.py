@@ -13,7 +13,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import polyline_length, sample_bilinear
+from ._centerline import polyline_length, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
 from ._stereo import StereoDecision, ends_on_row, shorten_past_end, stereo_retrace
 
@@ -98,9 +98,12 @@ def check_stereo(
     def retrace_uncut(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
         return retrace(view, end, junction_turn_deg=180.0)
 
-    def response_along(view: str, points: np.ndarray) -> np.ndarray:
+    def response_along(view: str, line: np.ndarray) -> np.ndarray:
+        # along a whole line; on a thread of twin ridges read on its rims, not in the valley
         v = prepared[view]
-        return sample_bilinear(v.response, np.asarray(points, np.float64) - v.offset)
+        points = np.asarray(line, np.float64) - v.offset
+        spread = twin_spread(points, v.response) if params.twin_ridges and len(points) >= 3 else 0.0
+        return rim_response(points, v.response, spread) if spread > 0 else sample_bilinear(v.response, points)
 
     tips = {v: prepared[v].tip + prepared[v].offset for v in VIEWS}
     decision, trace = stereo_retrace(

@@ -83,14 +83,15 @@ def ends_on_row(
     return kept
 
 
-def _weak_extension(line: np.ndarray, old_length: float, added_response: Callable[[np.ndarray], np.ndarray],
+def _weak_extension(line: np.ndarray, old_length: float, line_response: Callable[[np.ndarray], np.ndarray],
                     reference: float, ratio: float) -> bool:
     """Whether the part of ``line`` beyond ``old_length`` (arc) answers less than ``ratio``
-    times ``reference`` (the median response along the view's old trace)."""
-    added = line[_arc_length(line) > old_length]
-    if len(added) == 0:
+    times ``reference`` (the median response along the view's old trace); ``line_response``
+    gives the response along a whole line."""
+    added = _arc_length(line) > old_length
+    if not added.any():
         return False
-    return float(np.mean(added_response(added))) < ratio * reference
+    return float(np.mean(line_response(line)[added])) < ratio * reference
 
 
 def _other(view: str) -> str:
@@ -149,8 +150,8 @@ def stereo_retrace(
       shares few).
 
     Of those sharing the most rows (within ``agreement_tie``), one that lengthens its view is
-    kept, the longest; else the one sharing most. With ``response_along(view, points)`` (the
-    view's filter response at those points), a lengthening is not an option where the part
+    kept, the longest; else the one sharing most. With ``response_along(view, line)`` (the
+    view's filter response along a line), a lengthening is not an option where the part
     beyond the old length answers less than ``weak_extension`` times the old trace's median
     response: both views can show a crease or a fold on the rows past the end, and a view that
     stopped at the end would otherwise be lengthened onto it. With ``retrace_uncut(view, end)``

@@ -91,3 +91,14 @@ def test_tracers_centre_a_thread_of_twin_ridges(name):
     off = TRACE_FUNCTIONS[name](time, response, mask, curve[0], twin_ridges=False)
     assert distance_to_polyline(off.centerline[5:-5], curve).mean() > 1.5
     assert np.hypot(*(trace.end - curve[-1])) < 3.0
+
+
+def test_rim_response_reads_a_twin_thread_on_its_rims():
+    from suturekit.plugins.tracers._centerline import rim_response, sample_bilinear
+
+    curve = dense_polyline(np.array([[5.0, 20.0], [75.0, 20.0]]))
+    response = _twin_response((40, 80), curve)
+    axis = dense_polyline(np.array([[10.0, 20.0], [70.0, 20.0]]), 1.0)
+    on_axis = sample_bilinear(response, axis)
+    on_rims = rim_response(axis, response, twin_spread(axis, response))
+    assert on_axis.max() < 0.1 and on_rims.min() > 0.8
