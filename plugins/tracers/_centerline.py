@@ -18,7 +18,6 @@ from suturekit.framework.reconstruct import polyline_length  # noqa: F401 - part
 from ._twin import (
     TWIN_MAX_SEPARATION_PX,
     TWIN_MIN_SHARE,
-    TWIN_SPREAD_TOLERANCE,
     twin_partner,
     twin_share,
 )
@@ -181,19 +180,9 @@ def refine_centerline(
 
     Returns the centreline (M, 2) float64, ordered as ``path``.
     """
-    return refine_with_spread(path, response, spacing=spacing, smoothing=smoothing, halfwidth=halfwidth,
-                              iterations=iterations, twins=twins)[0]
-
-
-def refine_with_spread(
-    path: np.ndarray, response: np.ndarray, *, spacing: float = 1.0, smoothing: float = 2.0, halfwidth: float = 6.0,
-    iterations: int = 2, twins: bool = False,
-) -> tuple[np.ndarray, float]:
-    """`refine_centerline`, and half the distance between the twin ridges it centred the thread
-    between (0 for a thread of one ridge; `twin_spread`)."""
     points = np.asarray(path, dtype=np.float64).reshape(-1, 2)
     if len(points) < 2:
-        return points.copy(), 0.0
+        return points.copy()
     points = resample_polyline(points, spacing)
     points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
     window = float(halfwidth)
@@ -211,7 +200,7 @@ def refine_with_spread(
         points = points + offsets[:, None] * normals
         points = resample_polyline(smooth_polyline(points, smoothing / spacing), spacing)
         window = max(2.0, window / 2, spread + 2.0)
-    return points, spread
+    return points
 
 
 def _twin_offsets(
@@ -233,13 +222,7 @@ def _twin_offsets(
         return single, valid, False, 0.0
     second, valid_second = peak_offsets(profile, np.maximum(partner, 0), grid, step)
     both = valid & valid_second & (partner >= 0)
-    if not both.any():
-        return first, np.zeros_like(both), True, 0.0
-    half = np.abs(second - first) / 2
-    spread = float(np.median(half[both]))
-    # a partner at another distance than the thread's rims (a shadow, a crossing line beside
-    # one stretch) would pull the sample off the axis: those take their neighbours' offsets
-    both &= np.abs(half - spread) <= TWIN_SPREAD_TOLERANCE * spread + step
+    spread = float(np.median(np.abs(second[both] - first[both])) / 2) if both.any() else 0.0
     return 0.5 * (first + second), both, True, spread
 
 

@@ -10,7 +10,7 @@ from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
-from ._centerline import locate_end, polyline_length, refine_with_spread, resample_polyline
+from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline, twin_spread
 from ._corner import first_corner, junction_corner
 from ._detour import cut_detours
 from ._extent import thread_extent
@@ -182,7 +182,7 @@ def finish(
     off = off_thread_fraction(contour, mask, p.bridge_px)
     if off > p.max_off_thread:
         raise ReconstructionError(f"the traced path leaves the thread ({off:.0%} of it off the mask)")
-    centerline, spread = refine_with_spread(
+    centerline = refine_centerline(
         contour, response, spacing=p.spacing_px, smoothing=p.smoothing_px, halfwidth=p.halfwidth_px, twins=p.twin_ridges
     )
     if p.hook_px > 0 and len(centerline) > 2:
@@ -198,6 +198,9 @@ def finish(
         last = thread_extent(centerline, response, level=p.tail_level, max_widening=p.tail_widening, fade=p.tail_fade)
         centerline = centerline[: last + 1]
     if p.end_level > 0:
+        # the rims' spacing on the refined, cut centreline (the refinement's own passes see the
+        # path before it is centred)
+        spread = twin_spread(centerline, response) if p.twin_ridges else 0.0
         centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall,
                                 across_px=spread)
     if p.anchor_tip and tip is not None:

@@ -23,9 +23,6 @@ TWIN_MAX_VALLEY = 0.5
 # Twin ridges are taken as the thread's shape only where at least this share of its profiles
 # show them; a few twin-looking profiles (a crossing line, a shadow beside one stretch) are not.
 TWIN_MIN_SHARE = 0.3
-# A profile's two ridges count as the rims only this close (a fraction of the thread's median
-# half-distance between them, plus a sample) to the thread's own spacing.
-TWIN_SPREAD_TOLERANCE = 0.35
 
 
 def twin_partner(
