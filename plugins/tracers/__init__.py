@@ -74,7 +74,6 @@ __all__ = [
     "ridge_offsets",
     "ring_branches",
     "smooth_polyline",
-    "twin_spread",
     "thread_component",
     "thread_end",
     "thread_extent",
@@ -83,5 +82,6 @@ __all__ = [
     "trace_front_back",
     "trace_geodesic",
     "turn_angles",
+    "twin_spread",
     "valid_region",
 ]

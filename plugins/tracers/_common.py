@@ -10,7 +10,13 @@ from pydantic import Field
 from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.plugin import Params
 
-from ._centerline import locate_end, polyline_length, refine_centerline, resample_polyline, twin_spread
+from ._centerline import (
+    locate_end,
+    polyline_length,
+    refine_centerline,
+    resample_polyline,
+    twin_spread,
+)
 from ._corner import first_corner, junction_corner
 from ._detour import cut_detours
 from ._extent import thread_extent

@@ -94,6 +94,18 @@ def _weak_extension(line: np.ndarray, old_length: float, line_response: Callable
     return float(np.mean(line_response(line)[added])) < ratio * reference
 
 
+def _end_row_window(
+    lines: dict[str, np.ndarray], tips: dict[str, np.ndarray], view: str, slack: float, margin_px: float,
+) -> tuple[float, tuple[float, float]]:
+    """Where ``view`` is searched for the other view's end: that end's row, and the columns the
+    tips' disparity allows there (± ``slack`` of it + ``margin_px``)."""
+    guide = lines[_other(view)]
+    disparity = float(tips["left"][0] - tips["right"][0])
+    reach = slack * abs(disparity) + margin_px
+    centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
+    return float(guide[-1, 1]), (centre - reach, centre + reach)
+
+
 def _other(view: str) -> str:
     return "right" if view == "left" else "left"
 
@@ -166,8 +178,6 @@ def stereo_retrace(
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
     if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
         return StereoDecision(None), None
-    disparity = float(tips["left"][0] - tips["right"][0])
-    reach = disparity_slack * abs(disparity) + disparity_margin_px
     before = row_agreement(lines["left"], lines["right"])
     options = []  # (view, row agreement, length, grows, end, payload)
     cut_off = []  # (view, end): retraces whose end the cuts moved off the row
@@ -198,9 +208,7 @@ def stereo_retrace(
             options.append((view, score, length, grows, end, payload))
 
     for view in ("left", "right"):
-        guide = lines[_other(view)]
-        centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
-        for end in candidates(view, float(guide[-1, 1]), (centre - reach, centre + reach)):
+        for end in candidates(view, *_end_row_window(lines, tips, view, disparity_slack, disparity_margin_px)):
             weigh(view, end, retrace(view, end))
     if not options and retrace_uncut is not None and before < past_agreement:
         for view, end in cut_off[:]:  # only where no retrace with the cuts will do, and a view went astray
@@ -242,18 +250,15 @@ def shorten_past_end(
     before = row_agreement(lines[view], guide)
     if before < past_agreement:
         return None, None
-    disparity = float(tips["left"][0] - tips["right"][0])
-    reach = disparity_slack * abs(disparity) + disparity_margin_px
-    centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity
     old_length = polyline_length(lines[view])
     best: tuple[float, tuple[int, int], Any] | None = None
-    for end in candidates(view, row, (centre - reach, centre + reach)):
+    for end in candidates(view, *_end_row_window(lines, tips, view, disparity_slack, disparity_margin_px)):
         found = retrace(view, end)
         if found is None or not _ends_on(found[0], row, accept_px):
             continue
         line, payload = found
         score = row_agreement(line, guide)
-        if polyline_length(line) <= old_length - min_shortening_px and score > before + agreement_tie:
-            if best is None or score > best[0]:
-                best = (score, end, payload)
+        shorter = polyline_length(line) <= old_length - min_shortening_px
+        if shorter and score > before + agreement_tie and (best is None or score > best[0]):
+            best = (score, end, payload)
     return (None, None) if best is None else (best[1], best[2])

@@ -39,7 +39,7 @@ def twin_partner(
     count, size = profile.shape
     rows = np.arange(count)
     columns = np.arange(size)
-    reach = max(int(round(max_separation_px / step)), 1)
+    reach = max(round(max_separation_px / step), 1)
     ridge = profile[rows, index]
     best = np.full(count, -1)
     best_height = np.full(count, -np.inf)

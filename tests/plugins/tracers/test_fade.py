@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.tracing import TRACE_FUNCTIONS, dense_polyline, grid_arrival, ridge_cost, ridge_response
+from helpers.tracing import (
+    TRACE_FUNCTIONS,
+    dense_polyline,
+    grid_arrival,
+    ridge_cost,
+    ridge_response,
+)
 from suturekit.plugins.tracers._thread import thread_component
 from suturekit.plugins.tracers.geodesic import GeodesicParams, thread_end
 

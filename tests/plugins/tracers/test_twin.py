@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.tracing import TRACE_FUNCTIONS, dense_polyline, distance_to_polyline, grid_arrival, ridge_cost, ridge_response
-from suturekit.plugins.tracers import locate_end, refine_centerline
-from suturekit.plugins.tracers import twin_spread
+from helpers.tracing import (
+    TRACE_FUNCTIONS,
+    dense_polyline,
+    distance_to_polyline,
+    grid_arrival,
+    ridge_cost,
+    ridge_response,
+)
+from suturekit.plugins.tracers import locate_end, refine_centerline, twin_spread
 from suturekit.plugins.tracers._centerline import climb
 from suturekit.plugins.tracers._twin import twin_partner
 

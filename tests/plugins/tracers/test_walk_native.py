@@ -10,7 +10,13 @@ import pytest
 from helpers.tracing import grid_arrival
 from suturekit.plugins.solvers import _fmm
 from suturekit.plugins.tracers import back_propagation, descent_path, front_propagation
-from suturekit.plugins.tracers._walk import _OFFSETS, _STEP_LENGTH, _ring_array, _ring_arrays, ring_offsets
+from suturekit.plugins.tracers._walk import (
+    _OFFSETS,
+    _STEP_LENGTH,
+    _ring_array,
+    _ring_arrays,
+    ring_offsets,
+)
 
 
 def median(values):
