@@ -23,6 +23,16 @@ class GeodesicParams(TracerParams):
     near_tip_px: int = Field(20, ge=3, le=200, description="the thread's pace, ridge level and the background's slope are measured within this distance (px) of the tip")
 
 
+def _pace_and_ridge(time, response, xs: np.ndarray, ys: np.ndarray) -> tuple[float, float] | None:
+    """The thread's pace (lower quartile of the arrival-map slope) and ridge level (90th
+    percentile of the response) over the pixels (xs, ys); None where the front crossed none."""
+    slope = arrival_slope(time, xs, ys)
+    slope = slope[np.isfinite(slope) & (slope > 0)]
+    if len(slope) == 0:
+        return None
+    return float(np.quantile(slope, 0.25)), float(np.quantile(response[ys, xs], 0.9))
+
+
 def _near_tip(time, response, mask, thread, p: GeodesicParams):
     """The thread's pace (arrival-map slope), ridge level and the background's slope near the
     tip; None if the front crossed no thread pixel there."""
@@ -31,13 +41,10 @@ def _near_tip(time, response, mask, thread, p: GeodesicParams):
     r = p.near_tip_px
     x0, x1, y0, y1 = max(ax - r, 0), min(ax + r + 1, w), max(ay - r, 0), min(ay + r + 1, h)
     near_y, near_x = np.nonzero(thread.pixels[y0:y1, x0:x1])
-    near_x, near_y = near_x + x0, near_y + y0
-    near_slope = arrival_slope(time, near_x, near_y)
-    near_slope = near_slope[np.isfinite(near_slope) & (near_slope > 0)]
-    if len(near_slope) == 0:
+    measured = _pace_and_ridge(time, response, near_x + x0, near_y + y0)
+    if measured is None:
         return None
-    pace = float(np.quantile(near_slope, 0.25))
-    ridge = float(np.quantile(response[near_y, near_x], 0.9))
+    pace, ridge = measured
     bg_y, bg_x = np.nonzero(~mask[y0:y1, x0:x1] & np.isfinite(time[y0:y1, x0:x1]))
     background = arrival_slope(time, bg_x + x0, bg_y + y0)
     background = background[np.isfinite(background)]
@@ -118,15 +125,10 @@ def relay_thread_end(
         earlier = time[ys, xs] <= time[ey, ex]
         if earlier.sum() < 5:
             break
-        xs, ys = xs[earlier], ys[earlier]
-        ridge = float(np.quantile(response[ys, xs], 0.9))
-        if not p.fade_floor * tip_ridge <= ridge < tip_ridge:
+        measured = _pace_and_ridge(time, response, xs[earlier], ys[earlier])
+        if measured is None or not p.fade_floor * tip_ridge <= measured[1] < tip_ridge:
             break
-        slope = arrival_slope(time, xs, ys)
-        slope = slope[np.isfinite(slope) & (slope > 0)]
-        if len(slope) == 0:
-            break
-        pace = float(np.quantile(slope, 0.25))
+        pace, ridge = measured
         if later_pool is None:
             pool_ys, pool_xs = np.nonzero(reached & (time < budget))
             later_pool = (pool_xs, pool_ys, time[pool_ys, pool_xs], response[pool_ys, pool_xs],
