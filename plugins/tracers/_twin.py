@@ -43,14 +43,16 @@ def twin_partner(
     ridge = profile[rows, index]
     best = np.full(count, -1)
     best_height = np.full(count, -np.inf)
+    # where a walk down from the ridge stops on each side: the first step up (or the edge)
+    rises_right = np.ones((count, size), dtype=bool)
+    rises_right[:, :-1] = profile[:, 1:] > profile[:, :-1]
+    rises_left = np.ones((count, size), dtype=bool)
+    rises_left[:, 1:] = profile[:, :-1] > profile[:, 1:]
+    stop_right = np.argmax(rises_right & (columns[None, :] >= index[:, None]), axis=1)
+    stop_left = size - 1 - np.argmax((rises_left & (columns[None, :] <= index[:, None]))[:, ::-1], axis=1)
+    valleys = {1: np.minimum(stop_right, index + reach), -1: np.maximum(stop_left, index - reach)}
     for side in (-1, 1):
-        valley = index.copy()
-        for _ in range(reach):
-            ahead = np.clip(valley + side, 0, size - 1)
-            go = (ahead != valley) & ((ahead - index) * side <= reach) & (profile[rows, ahead] <= profile[rows, valley])
-            if not go.any():
-                break
-            valley = np.where(go, ahead, valley)
+        valley = valleys[side]
         beyond = ((columns[None, :] - valley[:, None]) * side > 0) & ((columns[None, :] - index[:, None]) * side <= reach)
         candidates = np.where(beyond, profile, -np.inf)
         peak = np.argmax(candidates, axis=1)
