@@ -108,8 +108,8 @@ def check_stereo(
     tips = {v: prepared[v].tip + prepared[v].offset for v in VIEWS}
     decision, trace = stereo_retrace(
         centerlines, tips, candidates, retrace,
-        row_px=params.stereo_row_px, past_agreement=params.stereo_past_agreement,
-        response_along=response_along if params.stereo_weak_extension > 0 else None,
+        row_px=params.stereo_row_px, shorten_row_px=params.stereo_shorten_row_px,
+        past_agreement=params.stereo_past_agreement, response_along=response_along if params.stereo_weak_extension > 0 else None,
         weak_extension=params.stereo_weak_extension,
         retrace_uncut=retrace_uncut if params.stereo_uncut_junction and params.junction_turn_deg < 180 else None,
     )

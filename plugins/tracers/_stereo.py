@@ -133,6 +133,7 @@ def stereo_retrace(
     retrace: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None],
     *,
     row_px: float = 20.0,
+    shorten_row_px: float = 0.0,
     past_agreement: float = 0.8,
     agreement_tie: float = 0.005,
     accept_px: float = 8.0,
@@ -176,7 +177,8 @@ def stereo_retrace(
     payload, or None (keep both).
     """
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
-    if abs(lines["left"][-1, 1] - lines["right"][-1, 1]) <= row_px:
+    rows_apart = abs(lines["left"][-1, 1] - lines["right"][-1, 1])
+    if rows_apart <= row_px:
         return StereoDecision(None), None
     before = row_agreement(lines["left"], lines["right"])
     options = []  # (view, row agreement, length, grows, end, payload)
@@ -197,7 +199,7 @@ def stereo_retrace(
         # a longer trace may share as many rows as before (two traces can cover the same
         # rows, one running past the end and back up); a shorter one must share more, and
         # only where the traces mostly agreed (it ran past the end, not astray)
-        shares_enough = score >= before if grows else score > before >= past_agreement
+        shares_enough = score >= before if grows else (score > before >= past_agreement and rows_apart > shorten_row_px)
         if shares_enough and grows and response_along is not None:
             if view not in reference:  # the old trace's median response, once per view
                 reference[view] = float(np.median(response_along(view, lines[view])))

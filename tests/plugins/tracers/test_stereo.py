@@ -298,3 +298,19 @@ def test_shorten_past_end_cuts_a_view_that_ran_past_the_end_once_the_other_reach
     # nor a view that shared few rows with the other (it went astray, not past the end)
     lines = {"left": _path((200, 50), (210, 60), (400, 60), (300, 150)), "right": _path((150, 50), (250, 150))}
     assert shorten_past_end(lines, TIPS, "left", lambda v, *a: ends[v], _from_tip, past_agreement=0.99) == (None, None)
+
+
+def test_stereo_retrace_shortens_only_where_the_rows_differ_by_more_than_shorten_row_px():
+    # the left view ran 17 rows past the end: beyond row_px 15, so the views are checked, but a
+    # cut needs the rows more than shorten_row_px apart; a lengthening only row_px
+    lines = {"left": np.vstack([_line(200, 50, 300, 150), _line(300, 150, 317, 167)[1:]]), "right": _line(150, 50, 250, 150)}
+    ends = {"left": [(300, 150)], "right": []}
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=15, shorten_row_px=20)
+    assert decision.view == "" and payload is None
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=15, shorten_row_px=16)
+    assert decision.view == "left" and payload == ("left", (300, 150))
+    # the right view stopped 17 rows short: lengthened at row_px 15 whatever shorten_row_px
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 233, 133)}
+    ends = {"right": [(250, 150)], "left": []}
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=15, shorten_row_px=20)
+    assert decision.view == "right" and payload == ("right", (250, 150))
