@@ -43,14 +43,7 @@ def twin_partner(
     ridge = profile[rows, index]
     best = np.full(count, -1)
     best_height = np.full(count, -np.inf)
-    # where a walk down from the ridge stops on each side: the first step up (or the edge)
-    rises_right = np.ones((count, size), dtype=bool)
-    rises_right[:, :-1] = profile[:, 1:] > profile[:, :-1]
-    rises_left = np.ones((count, size), dtype=bool)
-    rises_left[:, 1:] = profile[:, :-1] > profile[:, 1:]
-    stop_right = np.argmax(rises_right & (columns[None, :] >= index[:, None]), axis=1)
-    stop_left = size - 1 - np.argmax((rises_left & (columns[None, :] <= index[:, None]))[:, ::-1], axis=1)
-    valleys = {1: np.minimum(stop_right, index + reach), -1: np.maximum(stop_left, index - reach)}
+    valleys = first_valleys(profile, index, reach)
     for side in (-1, 1):
         valley = valleys[side]
         beyond = ((columns[None, :] - valley[:, None]) * side > 0) & ((columns[None, :] - index[:, None]) * side <= reach)
@@ -65,6 +58,20 @@ def twin_partner(
         best = np.where(better, peak, best)
         best_height = np.where(better, height, best_height)
     return best
+
+
+def first_valleys(profile: np.ndarray, index: np.ndarray, reach: int) -> dict[int, np.ndarray]:
+    """Where a walk down each profile from ``index`` stops on either side (-1, +1): at its first
+    step up or the profile's edge, at most ``reach`` samples away."""
+    count, size = profile.shape
+    columns = np.arange(size)
+    rises_right = np.ones((count, size), dtype=bool)
+    rises_right[:, :-1] = profile[:, 1:] > profile[:, :-1]
+    rises_left = np.ones((count, size), dtype=bool)
+    rises_left[:, 1:] = profile[:, :-1] > profile[:, 1:]
+    stop_right = np.argmax(rises_right & (columns[None, :] >= index[:, None]), axis=1)
+    stop_left = size - 1 - np.argmax((rises_left & (columns[None, :] <= index[:, None]))[:, ::-1], axis=1)
+    return {1: np.minimum(stop_right, index + reach), -1: np.maximum(stop_left, index - reach)}
 
 
 def twin_share(partner: np.ndarray, valid: np.ndarray) -> float:

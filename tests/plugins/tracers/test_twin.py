@@ -110,34 +110,24 @@ def test_rim_response_reads_a_twin_thread_on_its_rims():
     assert on_axis.max() < 0.1 and on_rims.min() > 0.8
 
 
-def _partner_by_walking(profile, index, step, max_separation_px=8.0, min_ratio=0.5, max_valley=0.5):
-    """`twin_partner` as first written, walking down to each valley a sample at a time: the
-    reference for the vectorised valleys."""
-    count, size = profile.shape
-    rows, columns = np.arange(count), np.arange(size)
-    reach = max(round(max_separation_px / step), 1)
-    ridge = profile[rows, index]
-    best, best_height = np.full(count, -1), np.full(count, -np.inf)
+def _valleys_by_walking(profile, index, reach):
+    """Each side's valley found by walking down a sample at a time, as `twin_partner` first
+    did: the reference for the vectorised `first_valleys`."""
+    rows, size = np.arange(len(profile)), profile.shape[1]
+    out = {}
     for side in (-1, 1):
         valley = index.copy()
         for _ in range(reach):
             ahead = np.clip(valley + side, 0, size - 1)
             go = (ahead != valley) & ((ahead - index) * side <= reach) & (profile[rows, ahead] <= profile[rows, valley])
             valley = np.where(go, ahead, valley)
-        beyond = ((columns[None, :] - valley[:, None]) * side > 0) & ((columns[None, :] - index[:, None]) * side <= reach)
-        candidates = np.where(beyond, profile, -np.inf)
-        peak = np.argmax(candidates, axis=1)
-        height = candidates[rows, peak]
-        outward = np.clip(peak + side, 0, size - 1)
-        is_peak = beyond.any(axis=1) & (outward != peak) & (profile[rows, outward] < height)
-        low = profile[rows, valley]
-        ok = is_peak & (ridge > 0) & (height >= min_ratio * ridge) & (low <= max_valley * np.minimum(ridge, height))
-        better = ok & (height > best_height)
-        best, best_height = np.where(better, peak, best), np.where(better, height, best_height)
-    return best
+        out[side] = valley
+    return out
 
 
-def test_twin_partner_matches_the_walk_down_to_each_valley():
+def test_first_valleys_match_the_walk_down_to_each_valley():
+    from suturekit.plugins.tracers._twin import first_valleys
+
     rng = np.random.default_rng(3)
     # random two-ridge profiles with noise, plateaus (repeated values) and ridges at the edges
     centres = rng.uniform(-9, 9, (2000, 2))
@@ -148,5 +138,7 @@ def test_twin_partner_matches_the_walk_down_to_each_valley():
     profile += rng.uniform(0, 0.05, profile.shape)
     profile[::7] = np.round(profile[::7], 1)  # plateaus
     for index in (climb(profile), rng.integers(0, len(OFFSETS), 2000)):
-        assert np.array_equal(twin_partner(profile, index, STEP), _partner_by_walking(profile, index, STEP))
-        assert (twin_partner(profile, index, STEP) >= 0).sum() > 100  # twins are found, not only -1
+        for reach in (3, 16, 40):
+            fast, walked = first_valleys(profile, index, reach), _valleys_by_walking(profile, index, reach)
+            assert np.array_equal(fast[-1], walked[-1]) and np.array_equal(fast[1], walked[1])
+    assert (twin_partner(profile, climb(profile), STEP) >= 0).sum() > 100  # twins are found, not only -1
