@@ -115,12 +115,13 @@ def relay_thread_end(
     _, tip_ridge, budget = near
     height, width = time.shape
     r = p.near_tip_px
-    reached = thread.pixels & np.isfinite(time)
     later_pool = None  # the thread pixels a relay may reach (within the budget), found once
     for _ in range(p.fade_relays):
         ex, ey = end
         x0, y0 = max(ex - r, 0), max(ey - r, 0)
-        ys, xs = np.nonzero(reached[y0 : min(ey + r + 1, height), x0 : min(ex + r + 1, width)])
+        rows, cols = slice(y0, min(ey + r + 1, height)), slice(x0, min(ex + r + 1, width))
+        # only the end's neighbourhood until a relay runs: most threads do not fade
+        ys, xs = np.nonzero(thread.pixels[rows, cols] & np.isfinite(time[rows, cols]))
         xs, ys = xs + x0, ys + y0
         earlier = time[ys, xs] <= time[ey, ex]
         if earlier.sum() < 5:
@@ -130,7 +131,7 @@ def relay_thread_end(
             break
         pace, ridge = measured
         if later_pool is None:
-            pool_ys, pool_xs = np.nonzero(reached & (time < budget))
+            pool_ys, pool_xs = np.nonzero(thread.pixels & (time < budget))  # finite, reached
             later_pool = (pool_xs, pool_ys, time[pool_ys, pool_xs], response[pool_ys, pool_xs],
                           arrival_slope(time, pool_xs, pool_ys))
         pool_xs, pool_ys, pool_t, pool_response, pool_slope = later_pool
