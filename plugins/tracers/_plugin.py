@@ -15,7 +15,7 @@ from suturekit.framework.plugin import Params, StageContext, Tracer
 
 from ._centerline import polyline_length, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
-from ._stereo import StereoDecision, ends_on_row, shorten_past_end, stereo_retrace
+from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
 log = logging.getLogger(__name__)
@@ -118,7 +118,7 @@ def check_stereo(
     traces = {decision.view: trace}
     if params.stereo_past_end and polyline_length(trace.centerline) > polyline_length(centerlines[decision.view]):
         # the other view lengthened to this one's end row: this one may have run past the end
-        other = "right" if decision.view == "left" else "left"
+        other = other_view(decision.view)
         lines = {**centerlines, decision.view: trace.centerline}
         _, shorter = shorten_past_end(lines, tips, other, candidates, retrace, past_agreement=params.stereo_past_agreement)
         if shorter is not None:

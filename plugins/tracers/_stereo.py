@@ -99,14 +99,15 @@ def _end_row_window(
 ) -> tuple[float, tuple[float, float]]:
     """Where ``view`` is searched for the other view's end: that end's row, and the columns the
     tips' disparity allows there (± ``slack`` of it + ``margin_px``)."""
-    guide = lines[_other(view)]
+    guide = lines[other_view(view)]
     disparity = float(tips["left"][0] - tips["right"][0])
     reach = slack * abs(disparity) + margin_px
     centre = guide[-1, 0] - disparity if view == "right" else guide[-1, 0] + disparity  # x_right = x_left - d
     return float(guide[-1, 1]), (centre - reach, centre + reach)
 
 
-def _other(view: str) -> str:
+def other_view(view: str) -> str:
+    """The other of the two views."""
     return "right" if view == "left" else "left"
 
 
@@ -189,7 +190,7 @@ def stereo_retrace(
         if found is None:
             return
         line, payload = found
-        guide = lines[_other(view)]
+        guide = lines[other_view(view)]
         if not _ends_on(line, float(guide[-1, 1]), accept_px):
             cut_off.append((view, end))
             return
@@ -247,7 +248,7 @@ def shorten_past_end(
     ``agreement_tie``), where the two already shared ``past_agreement`` of them. Returns the
     end it was traced from and its payload, or (None, None)."""
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
-    guide = lines[_other(view)]
+    guide = lines[other_view(view)]
     row = float(guide[-1, 1])
     before = row_agreement(lines[view], guide)
     if before < past_agreement:
