@@ -257,6 +257,13 @@ class LSTMParams(DetectorParams):
         8.0, ge=0, le=100,
         description="with refine: a candidate's odds of being the tip are multiplied by 1 + this times the best refiner probability among the other view's candidates on its rectified row (0: each view alone)",
     )
+    ridge_fallback: bool = Field(
+        True,
+        description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again",
+    )
+    ridge_prior: float = Field(
+        0.05, gt=0, le=1, description="with ridge_fallback: the proposal confidence a line end is weighed by (as an LSTM confidence, see proposal_weight)",
+    )
     one_tip: bool = Field(
         True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
     )
@@ -352,27 +359,71 @@ class LSTMDetector(Detector):
 
     def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """The stereo reconciliation (`Detector.reconcile`), after two steps that use both views
-        (with ``refine``): every refined candidate is weighed by the other view's support for it
-        (``stereo_weight``, `stereo_support`) and each view's candidates chosen again; then, when
-        one view's best candidate is confident and the other view has no confident candidate on
-        its rectified row, the refiner looks along that row in the other view (on the side of
-        positive disparity) and its best confident find joins the refined candidates there
-        (``stereo_search``), which are weighed and chosen once more."""
+        (with ``refine``, `weigh_and_search`): every refined candidate is weighed by the other
+        view's support for it (``stereo_weight``, `stereo_support`) and each view's candidates
+        chosen again; then, when one view's best candidate is confident and the other view has no
+        confident candidate on its rectified row, the refiner looks along that row in the other
+        view (``stereo_search``). When the tips chosen are still in doubt (`tips_in_doubt`), the
+        ends of the longest lines in each view join its refined candidates (``ridge_fallback``,
+        `with_line_ends`) and all of it is done once more."""
         try:
             if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
                 refined = {v: self._seen[v][2] for v in ("left", "right")}
-                outputs = self._choose_both(outputs, refined, ctx)
-                if self.params.stereo_search:
-                    for view, other in (("left", "right"), ("right", "left")):
-                        found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
-                        if found is not None:
-                            # the find competes with all of that view's refined candidates
-                            both = np.vstack([refined[other], found[None]])
-                            refined[other] = suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], self.params.nms_radius_px)
-                            outputs = self._choose_both(outputs, refined, ctx)
+                chosen = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
+                if self.params.ridge_fallback and self.tips_in_doubt(chosen):
+                    refined = {v: self.with_line_ends(v, refined[v]) for v in ("left", "right")}
+                    chosen = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
+                return chosen
         finally:
             self._seen = {}
         return super().reconcile(outputs, ctx)
+
+    def weigh_and_search(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        """Each view's candidates chosen from its ``refined`` ones weighed by the other view's
+        support (`_choose_both`), then with ``stereo_search`` the search along the row of a view
+        sure of its tip in the other view (`search_row`), a find joining that view's refined
+        candidates before they are weighed and chosen again. ``refined`` is not changed."""
+        refined = dict(refined)
+        outputs = self._choose_both(outputs, refined, ctx)
+        if self.params.stereo_search:
+            for view, other in (("left", "right"), ("right", "left")):
+                found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
+                if found is not None:
+                    # the find competes with all of that view's refined candidates
+                    both = np.vstack([refined[other], found[None]])
+                    refined[other] = suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], self.params.nms_radius_px)
+                    outputs = self._choose_both(outputs, refined, ctx)
+        return outputs
+
+    def tips_in_doubt(self, outputs: dict[str, dict[str, Any]]) -> bool:
+        """Whether the reconciled tips are in doubt: a view's best candidate below the threshold
+        (or none), or the two tips on rectified rows farther apart than ``stereo_row_tolerance_px``."""
+        best = [np.asarray(outputs[v]["candidates"], np.float64).reshape(-1, 3) for v in ("left", "right")]
+        if any(len(b) == 0 or b[0, 2] < self.threshold for b in best):
+            return True
+        return bool(abs(float(outputs["left"]["tip"][1]) - float(outputs["right"]["tip"][1])) > self.params.stereo_row_tolerance_px)
+
+    def with_line_ends(self, view: str, refined: np.ndarray) -> np.ndarray:
+        """``refined`` (N, 3) with the view's line ends (`ridge_end_points` on the picture the
+        refiner saw) that lie farther than 16 px from every candidate, refined and weighed as a
+        proposal of confidence ``ridge_prior``; best first, near duplicates merged."""
+        from .ridge_ends import ridge_end_points
+
+        picture, (x0, y0) = self._seen[view][:2]
+        gray = picture if picture.ndim == 2 else cv2.cvtColor(picture, cv2.COLOR_BGR2GRAY)
+        ends = ridge_end_points(np.asarray(gray, np.float32))
+        refined = np.asarray(refined, np.float64).reshape(-1, 3)
+        if len(ends) and len(refined):
+            local = refined[:, :2] - (x0, y0)
+            ends = ends[np.min(np.hypot(ends[:, None, 0] - local[None, :, 0], ends[:, None, 1] - local[None, :, 1]), axis=1) > 16]
+        if len(ends) == 0:
+            return refined
+        found = self.refiner.refine(picture, np.column_stack([ends, np.full(len(ends), self.params.ridge_prior)]),
+                                    prior_weight=self.params.proposal_weight)
+        found[:, :2] += (x0, y0)
+        both = np.vstack([refined, found])
+        both = both[np.argsort(-both[:, 2], kind="stable")]
+        return suppress_nearby(both, self.params.nms_radius_px * picture.shape[1] / INPUT_SIZE[0])
 
     def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """Each view's candidates chosen (`choose`) from its refined ones weighed by the other

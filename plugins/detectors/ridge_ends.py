@@ -1,0 +1,91 @@
+"""Where curvilinear strokes end: proposals for the tip refiner that do not come from the LSTM.
+
+The CNN + LSTM sees the image at 640x480; where a clutter stroke touches the thread near its
+free end (the noise scenario) it may propose nothing within a box of the tip, and then the
+refiner never looks there. The free end is always the end of a line in the image, so the ends of
+the longest lines are a second, model-free source of candidates (`ridge_end_points`). They are
+many in a cluttered view, and the refiner, trained on the LSTM's proposals, takes some of them
+for tips; so the detector looks at them only where the two views' reconciled tips are in doubt
+(`suturekit.plugins.detectors.lstm.LSTMParams.ridge_fallback`).
+
+The line map is a two-scale Hessian measure on the image shrunk by two (either polarity: the
+larger eigenvalue for a dark line, minus the smaller for a bright one, less half the other's
+magnitude so that blobs score low), scale-normalised (sigma squared). Its strongest pixels
+(above ``level`` of the 99.5th percentile) are closed (holes up to ``max_hole_px`` filled: a
+dark thread with a specular stripe on its axis is a tube, whose skeleton would be a loop
+without an end) and thinned; a skeleton pixel with exactly one neighbour is an end.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from skimage.morphology import skeletonize
+
+SHRINK = 2  # the line map is computed at half resolution (the thread stays at least a pixel wide)
+SIGMAS = (1.5, 3.0)  # Gaussian scales at half resolution: 3 and 6 px at full resolution
+
+
+def line_strength(gray: np.ndarray, sigmas: tuple[float, ...] = SIGMAS) -> np.ndarray:
+    """Scale-normalised Hessian line measure of a float32 grey image (HxW), either polarity, >= 0."""
+    gray = np.asarray(gray, np.float32)
+    best = np.zeros(gray.shape, np.float32)
+    for sigma in sigmas:
+        smooth = cv2.GaussianBlur(gray, (0, 0), sigma)
+        dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
+        dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
+        dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
+        trace = dxx + dyy
+        spread = np.sqrt((dxx - dyy) ** 2 + 4 * dxy**2)
+        large, small = 0.5 * (trace + spread), 0.5 * (trace - spread)
+        # a dark line: large >> 0 across it, small ~ 0 along it; a bright line: small << 0
+        strength = np.maximum(large - 0.5 * np.abs(small), -small - 0.5 * np.abs(large)) * np.float32(sigma**2)
+        np.maximum(best, strength, out=best)
+    return best
+
+
+def fill_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
+    """``mask`` (bool) with every background region (4-connected) of at most ``max_hole_px``
+    pixels filled."""
+    _, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
+    small[0] = False  # label 0: the mask's own pixels
+    return mask | small[labels]
+
+
+def ridge_end_points(
+    gray: np.ndarray,
+    *,
+    components: int = 4,
+    level: float = 0.25,
+    max_hole_px: int = 100,
+    min_length_px: int = 15,
+) -> np.ndarray:
+    """(N, 2) float64 (x, y) in ``gray``'s pixels: the ends of the ``components`` longest lines
+    (skeleton components of at least ``min_length_px`` pixels at half resolution), longest first.
+    ``gray``: float32 HxW; the line map's strongest pixels (above ``level`` x its 99.5th
+    percentile) form the lines."""
+    gray = np.asarray(gray, np.float32)
+    h, w = gray.shape
+    if h < 4 * SHRINK or w < 4 * SHRINK:
+        return np.zeros((0, 2))
+    small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
+    strength = line_strength(small)
+    top = float(np.percentile(strength, 99.5))
+    if top <= 0:
+        return np.zeros((0, 2))
+    skeleton = skeletonize(fill_holes(strength > level * top, max_hole_px))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return np.zeros((0, 2))
+    sizes = stats[1:, cv2.CC_STAT_AREA]
+    longest = [c + 1 for c in np.argsort(-sizes, kind="stable")[:components] if sizes[c] >= min_length_px]
+    neighbours = cv2.filter2D(skeleton.astype(np.float32), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    ends = skeleton & (neighbours == 2)  # itself and one neighbour
+    points = []
+    for label in longest:
+        ys, xs = np.nonzero(ends & (labels == label))
+        points.extend(zip(xs, ys))
+    if not points:
+        return np.zeros((0, 2))
+    # half-resolution pixel centres back to the image's (cv2.resize's mapping)
+    return (np.asarray(points, np.float64) + 0.5) * SHRINK - 0.5

@@ -1,0 +1,124 @@
+"""The line-end proposals (`suturekit.plugins.detectors.ridge_ends`) and the detector's fallback
+to them when the reconciled tips are in doubt."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from suturekit.framework.plugin import StageContext
+from suturekit.plugins.detectors.lstm import LSTMDetector
+from suturekit.plugins.detectors.ridge_ends import fill_holes, ridge_end_points
+
+
+def _curve(a, b, bend=40.0, n=200):
+    """Points of a bent curve from a to b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = np.linspace(0, 1, n)[:, None]
+    normal = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    return a + t * (b - a) + bend * np.sin(np.pi * t) * normal
+
+
+def _draw(image, points, value, width):
+    cv2.polylines(image, [np.round(points * 16).astype(np.int32)], False, value, width, cv2.LINE_AA, shift=4)
+
+
+def _nearest(points, target):
+    return float(np.min(np.hypot(*(np.asarray(points) - target).T))) if len(points) else np.inf
+
+
+@pytest.mark.parametrize("background, line", [(0.8, 0.2), (0.2, 0.9)], ids=["dark line", "bright line"])
+def test_the_ends_of_a_line_are_found_whatever_its_polarity(background, line):
+    image = np.full((300, 420), background, np.float32)
+    a, b = (60.0, 90.0), (350.0, 220.0)
+    _draw(image, _curve(a, b), line, 5)
+    image += np.random.default_rng(0).normal(0, 0.01, image.shape).astype(np.float32)
+    ends = ridge_end_points(image)
+    # the skeleton's end lies a little inside the line's (the refiner then moves to the tip);
+    # a blunt end may fork into two short spurs
+    assert 2 <= len(ends) <= 4
+    assert _nearest(ends, a) <= 12 and _nearest(ends, b) <= 12
+
+
+def test_a_tube_with_a_stripe_on_its_axis_still_has_two_ends():
+    """A dark thread lit from near the camera: a bright stripe on its axis; without closing the
+    holes between its two rims the skeleton would be a ring round the stripe with no end."""
+    image = np.full((300, 420), 0.8, np.float32)
+    a, b = (60.0, 90.0), (350.0, 220.0)
+    curve = _curve(a, b)
+    _draw(image, curve, 0.15, 11)
+    _draw(image, curve[8:-8], 0.7, 3)
+    ends = ridge_end_points(image)
+    assert _nearest(ends, a) <= 12 and _nearest(ends, b) <= 12
+
+
+def test_only_the_longest_lines_give_ends():
+    image = np.full((300, 420), 0.8, np.float32)
+    long_line, short_line = ((40.0, 60.0), (380.0, 80.0)), ((100.0, 220.0), (160.0, 230.0))
+    _draw(image, _curve(*long_line, bend=20), 0.2, 4)
+    _draw(image, _curve(*short_line, bend=5), 0.2, 4)
+    both = ridge_end_points(image)
+    longest = ridge_end_points(image, components=1)
+    assert all(_nearest(both, p) <= 12 for p in long_line + short_line)
+    assert all(_nearest(longest, p) <= 12 for p in long_line)
+    assert all(_nearest(longest, p) > 30 for p in short_line)
+    assert len(ridge_end_points(np.full((300, 420), 0.5, np.float32))) == 0  # a flat image: no line
+
+
+def test_fill_holes_closes_small_holes_only():
+    mask = np.zeros((40, 60), bool)
+    mask[5:15, 5:15] = True
+    mask[8:11, 8:11] = False  # a hole of 9 pixels
+    mask[20:38, 20:58] = True
+    mask[22:36, 22:56] = False  # a hole of 14 x 34 pixels
+    filled = fill_holes(mask, max_hole_px=100)
+    assert filled[8:11, 8:11].all() and not filled[22:36, 22:56].any()
+    assert not filled[0, 0] and (filled | ~mask).all()
+
+
+def _ctx():
+    return StageContext(stage="detect", view=None, rng=np.random.default_rng(0))
+
+
+def test_tips_in_doubt():
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
+
+    def outputs(left, right):
+        return {v: {"tip": np.asarray(c[0][:2], float), "candidates": np.asarray(c, float).reshape(-1, 3)} for v, c in (("left", left), ("right", right))}
+
+    assert not detector.tips_in_doubt(outputs([[500, 60, 0.9]], [[400, 62, 0.8]]))
+    assert detector.tips_in_doubt(outputs([[500, 60, 0.9]], [[400, 62, 0.3]]))  # one view unsure
+    assert detector.tips_in_doubt(outputs([[500, 60, 0.9]], [[400, 80, 0.8]]))  # different rows
+
+
+class _EndRefiner:
+    """A refiner stand-in: the tip at (300, 61) of the picture, found from within 20 px."""
+
+    tip = (300.0, 61.0)
+
+    def refine(self, picture, points, prior_weight=0.0):
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        near = np.hypot(points[:, 0] - self.tip[0], points[:, 1] - self.tip[1]) <= 20
+        out = np.where(near[:, None], [[*self.tip, 0.9]], np.column_stack([points[:, :2], np.full(len(points), 0.1)]))
+        return out[np.argsort(-out[:, 2], kind="stable")]
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_reconcile_looks_at_the_line_ends_when_the_tips_are_in_doubt(fallback):
+    """The right view's LSTM proposed only a clutter point on another row; the thread's end is
+    the end of the one line in its picture. With the fallback the line's end is refined, and
+    the pair on one row wins; without it the right view keeps the clutter point."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, ridge_fallback=fallback))
+    detector.refiner = _EndRefiner()
+    left = np.array([[500.0, 61.0, 0.9]])
+    clutter = np.array([[100.0, 250.0, 0.8]])
+    right_picture = np.full((300, 420), 0.8, np.float32)
+    _draw(right_picture, _curve((60.0, 200.0), _EndRefiner.tip, bend=30), 0.2, 5)
+    outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": clutter[0, :2].copy(), "candidates": clutter}}
+    detector._seen = {"left": (np.zeros((300, 600), np.float32), (0, 0), left), "right": (right_picture, (0, 0), clutter)}
+    reconciled = detector.reconcile(outputs, _ctx())
+    assert detector._seen == {}
+    if fallback:
+        assert reconciled["right"]["tip"].tolist() == [300.0, 61.0]
+        assert reconciled["right"]["candidates"][0, 2] >= 0.5
+    else:
+        assert reconciled["right"]["tip"].tolist() == [100.0, 250.0]
