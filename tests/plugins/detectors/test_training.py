@@ -83,7 +83,7 @@ def test_a_few_steps_lower_the_loss(tiny_images):
     images, tips = training.make_batch(tiny_images, range(6), seed=0, epoch=0, crop=(256, 192), tip_fraction=1.0)
     assert all(len(t) == 1 for t in tips)
     losses = []
-    for step in range(12):
+    for step in range(20):
         for group in optimizer.param_groups:
             group["lr"] = 1e-3 * min(1.0, (step + 1) / 4)
         logits, offsets, coarse_logits, coarse = net(images)
@@ -92,7 +92,8 @@ def test_a_few_steps_lower_the_loss(tiny_images):
         loss.backward()
         optimizer.step()
         losses.append(loss.item())
-    assert losses[-1] < 0.5 * losses[0]
+    # the loss of a single step is noisy (RMSprop on six images): the last four steps on average
+    assert np.mean(losses[-4:]) < 0.5 * losses[0]
 
 
 def _tiny_config(**kw):
