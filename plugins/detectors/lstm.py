@@ -259,7 +259,7 @@ class LSTMParams(DetectorParams):
     )
     ridge_fallback: bool = Field(
         True,
-        description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again",
+        description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again; that choice stands where its tips are not in doubt",
     )
     ridge_prior: float = Field(
         0.05, gt=0, le=1, description="with ridge_fallback: the proposal confidence a line end is weighed by (as an LSTM confidence, see proposal_weight)",
@@ -365,14 +365,19 @@ class LSTMDetector(Detector):
         confident candidate on its rectified row, the refiner looks along that row in the other
         view (``stereo_search``). When the tips chosen are still in doubt (`tips_in_doubt`), the
         ends of the longest lines in each view join its refined candidates (``ridge_fallback``,
-        `with_line_ends`) and all of it is done once more."""
+        `with_line_ends`) and all of it is done once more; that choice stands if its tips are
+        not in doubt."""
         try:
             if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
                 refined = {v: self._seen[v][2] for v in ("left", "right")}
                 chosen = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
                 if self.params.ridge_fallback and self.tips_in_doubt(chosen):
                     refined = {v: self.with_line_ends(v, refined[v]) for v in ("left", "right")}
-                    chosen = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
+                    again = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
+                    # the line ends are many and the refiner takes some for tips: only a
+                    # confident pair on one row replaces the first choice
+                    if not self.tips_in_doubt(again):
+                        chosen = again
                 return chosen
         finally:
             self._seen = {}

@@ -122,3 +122,47 @@ def test_reconcile_looks_at_the_line_ends_when_the_tips_are_in_doubt(fallback):
         assert reconciled["right"]["candidates"][0, 2] >= 0.5
     else:
         assert reconciled["right"]["tip"].tolist() == [100.0, 250.0]
+
+
+@pytest.mark.parametrize("second_sure", [True, False])
+def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkeypatch, second_sure):
+    """The first reconciliation is in doubt (the right view unsure); the one with the line ends
+    replaces it only if it gives a confident pair on one row."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
+    detector.refiner = _EndRefiner()
+    first = {"left": {"tip": np.array([500.0, 61.0]), "candidates": np.array([[500.0, 61.0, 0.9]])},
+             "right": {"tip": np.array([100.0, 250.0]), "candidates": np.array([[100.0, 250.0, 0.3]])}}
+    second = {"left": {"tip": np.array([200.0, 150.0]), "candidates": np.array([[200.0, 150.0, 0.9 if second_sure else 0.2]])},
+              "right": {"tip": np.array([120.0, 151.0]), "candidates": np.array([[120.0, 151.0, 0.9]])}}
+    calls = []
+    monkeypatch.setattr(detector, "weigh_and_search", lambda outputs, refined, ctx: calls.append(refined) or (first if len(calls) == 1 else second))
+    monkeypatch.setattr(detector, "with_line_ends", lambda view, refined: refined)
+    picture = np.zeros((300, 600), np.float32)
+    detector._seen = {v: (picture, (0, 0), np.array([[1.0, 1.0, 0.5]])) for v in ("left", "right")}
+    reconciled = detector.reconcile({v: dict(o) for v, o in first.items()}, _ctx())
+    assert len(calls) == 2
+    assert reconciled["left"]["tip"].tolist() == ([200.0, 150.0] if second_sure else [500.0, 61.0])
+
+
+def test_a_doubtful_choice_among_the_line_ends_does_not_replace_the_first():
+    """The refiner barely believes the line's end (0.02): the pair on one row it would give is
+    still in doubt (below the threshold), so the first choice stands."""
+
+    class _WeakEndRefiner(_EndRefiner):
+        def refine(self, picture, points, prior_weight=0.0):
+            out = super().refine(picture, points, prior_weight)
+            out[out[:, 2] == 0.9, 2] = 0.02
+            return out[np.argsort(-out[:, 2], kind="stable")]
+
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False))
+    detector.refiner = _WeakEndRefiner()
+    left = np.array([[500.0, 61.0, 0.9]])
+    clutter = np.array([[100.0, 250.0, 0.8]])
+    right_picture = np.full((300, 420), 0.8, np.float32)
+    _draw(right_picture, _curve((60.0, 200.0), _EndRefiner.tip, bend=30), 0.2, 5)
+    outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": clutter[0, :2].copy(), "candidates": clutter}}
+    detector._seen = {"left": (np.zeros((300, 600), np.float32), (0, 0), left), "right": (right_picture, (0, 0), clutter)}
+    with_ends = detector.with_line_ends("right", clutter)
+    assert [300.0, 61.0] in with_ends[:, :2].tolist()  # the end is found, but weak
+    reconciled = detector.reconcile(outputs, _ctx())
+    assert reconciled["right"]["tip"].tolist() == [100.0, 250.0]
