@@ -143,26 +143,3 @@ def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkey
     assert len(calls) == 2
     assert reconciled["left"]["tip"].tolist() == ([200.0, 150.0] if second_sure else [500.0, 61.0])
 
-
-def test_a_doubtful_choice_among_the_line_ends_does_not_replace_the_first():
-    """The refiner barely believes the line's end (0.02): the pair on one row it would give is
-    still in doubt (below the threshold), so the first choice stands."""
-
-    class _WeakEndRefiner(_EndRefiner):
-        def refine(self, picture, points, prior_weight=0.0):
-            out = super().refine(picture, points, prior_weight)
-            out[out[:, 2] == 0.9, 2] = 0.02
-            return out[np.argsort(-out[:, 2], kind="stable")]
-
-    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False))
-    detector.refiner = _WeakEndRefiner()
-    left = np.array([[500.0, 61.0, 0.9]])
-    clutter = np.array([[100.0, 250.0, 0.8]])
-    right_picture = np.full((300, 420), 0.8, np.float32)
-    _draw(right_picture, _curve((60.0, 200.0), _EndRefiner.tip, bend=30), 0.2, 5)
-    outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": clutter[0, :2].copy(), "candidates": clutter}}
-    detector._seen = {"left": (np.zeros((300, 600), np.float32), (0, 0), left), "right": (right_picture, (0, 0), clutter)}
-    with_ends = detector.with_line_ends("right", clutter)
-    assert [300.0, 61.0] in with_ends[:, :2].tolist()  # the end is found, but weak
-    reconciled = detector.reconcile(outputs, _ctx())
-    assert reconciled["right"]["tip"].tolist() == [100.0, 250.0]
