@@ -8,7 +8,7 @@ many in a cluttered view, and the refiner, trained on the LSTM's proposals, take
 for tips; so the detector looks at them only where the two views' reconciled tips are in doubt
 (`suturekit.plugins.detectors.lstm.LSTMParams.ridge_fallback`).
 
-The line map is a two-scale Hessian measure on the image shrunk by two (either polarity: the
+The line map is a two-scale Hessian measure (the filters' `hessian`) on the image shrunk by two (either polarity: the
 larger eigenvalue for a dark line, minus the smaller for a bright one, less half the other's
 magnitude so that blobs score low), scale-normalised (sigma squared). Its strongest pixels
 (above ``level`` of the 99.5th percentile) are closed (holes up to ``max_hole_px`` filled: a
@@ -20,23 +20,21 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from skimage.morphology import skeletonize
+from suturekit.plugins.filters._hessian import eigen_terms, hessian
 
 SHRINK = 2  # the line map is computed at half resolution (the thread stays at least a pixel wide)
 SIGMAS = (1.5, 3.0)  # Gaussian scales at half resolution: 3 and 6 px at full resolution
+MIN_STRENGTH = 1e-3  # below this (a grey step of about 0.01) the strongest pixels are rounding, not lines
 
 
 def line_strength(gray: np.ndarray, sigmas: tuple[float, ...] = SIGMAS) -> np.ndarray:
-    """Scale-normalised Hessian line measure of a float32 grey image (HxW), either polarity, >= 0."""
-    gray = np.asarray(gray, np.float32)
+    """Scale-normalised Hessian line measure of a float32 grey image (HxW), either polarity, >= 0
+    (the filters' Gaussian-derivative `hessian`, eigenvalues mean ± radius)."""
+    gray = np.ascontiguousarray(gray, np.float32)
     best = np.zeros(gray.shape, np.float32)
     for sigma in sigmas:
-        smooth = cv2.GaussianBlur(gray, (0, 0), sigma)
-        dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
-        dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
-        dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
-        trace = dxx + dyy
-        spread = np.sqrt((dxx - dyy) ** 2 + 4 * dxy**2)
-        large, small = 0.5 * (trace + spread), 0.5 * (trace - spread)
+        mean, radius = eigen_terms(*hessian(gray, sigma))
+        large, small = mean + radius, mean - radius
         # a dark line: large >> 0 across it, small ~ 0 along it; a bright line: small << 0
         strength = np.maximum(large - 0.5 * np.abs(small), -small - 0.5 * np.abs(large)) * np.float32(sigma**2)
         np.maximum(best, strength, out=best)
@@ -71,7 +69,7 @@ def ridge_end_points(
     small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
     strength = line_strength(small)
     top = float(np.percentile(strength, 99.5))
-    if top <= 0:
+    if top <= MIN_STRENGTH:
         return np.zeros((0, 2))
     skeleton = skeletonize(fill_holes(strength > level * top, max_hole_px))
     count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
