@@ -98,6 +98,9 @@ def check_stereo(
     def retrace_uncut(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
         return retrace(view, end, junction_turn_deg=180.0)
 
+    def retrace_faint(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
+        return retrace(view, end, end_level=min(params.end_level, params.stereo_end_level))
+
     def response_along(view: str, line: np.ndarray) -> np.ndarray:
         # along a whole line; on a thread of twin ridges read on its rims, not in the valley
         v = prepared[view]
@@ -112,6 +115,7 @@ def check_stereo(
         past_agreement=params.stereo_past_agreement, response_along=response_along if params.stereo_weak_extension > 0 else None,
         weak_extension=params.stereo_weak_extension,
         retrace_uncut=retrace_uncut if params.stereo_uncut_junction and params.junction_turn_deg < 180 else None,
+        retrace_faint=retrace_faint if params.stereo_end_level is not None and 0 < params.stereo_end_level < params.end_level else None,
     )
     if trace is None:
         return decision, {}

@@ -143,6 +143,7 @@ def stereo_retrace(
     response_along: Callable[[str, np.ndarray], np.ndarray] | None = None,
     weak_extension: float = 0.2,
     retrace_uncut: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None] | None = None,
+    retrace_faint: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None] | None = None,
 ) -> tuple[StereoDecision, Any]:
     """Check the two views' traces against each other and trace one again where they disagree.
 
@@ -174,7 +175,11 @@ def stereo_retrace(
     astray, not past the end), those whose end the cuts moved off the row are traced that way
     and weighed alike: the other view's end vouches for the way past the corner (a bend seen
     nearly edge-on looks like a corner in one view, a shadow or crease touching it like a line
-    that joins). Returns the decision and the kept trace's
+    that joins). With ``retrace_faint(view, end)`` (the same trace with its end read at a lower
+    response level), a retrace whose end the end rule moved off the row is traced that way, and
+    taken instead where it then ends on the row and is longer than the view's old trace (the
+    thread fades towards its end in this view; the other view's end vouches for the stretch,
+    and ``weak_extension`` still weighs it). Returns the decision and the kept trace's
     payload, or None (keep both).
     """
     lines = {v: np.asarray(centerlines[v], np.float64) for v in ("left", "right")}
@@ -211,8 +216,14 @@ def stereo_retrace(
             options.append((view, score, length, grows, end, payload))
 
     for view in ("left", "right"):
+        row = float(lines[other_view(view)][-1, 1])
         for end in candidates(view, *_end_row_window(lines, tips, view, disparity_slack, disparity_margin_px)):
-            weigh(view, end, retrace(view, end))
+            found = retrace(view, end)
+            if retrace_faint is not None and found is not None and not _ends_on(found[0], row, accept_px):
+                faint = retrace_faint(view, end)
+                if faint is not None and _ends_on(faint[0], row, accept_px) and polyline_length(faint[0]) > polyline_length(lines[view]):
+                    found = faint
+            weigh(view, end, found)
     if not options and retrace_uncut is not None and before < past_agreement:
         for view, end in cut_off[:]:  # only where no retrace with the cuts will do, and a view went astray
             weigh(view, end, retrace_uncut(view, end))

@@ -314,3 +314,30 @@ def test_stereo_retrace_shortens_only_where_the_rows_differ_by_more_than_shorten
     ends = {"right": [(250, 150)], "left": []}
     decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], _from_tip, row_px=15, shorten_row_px=20)
     assert decision.view == "right" and payload == ("right", (250, 150))
+
+
+def test_stereo_retrace_reads_a_faint_end_again_where_the_end_rule_moved_it_off_the_row():
+    """The thread fades towards its end in the right view: traced from the left view's end row,
+    its end rule pulls the end 18 rows back up (off the row); read at a lower level the retrace
+    ends on the row and, longer than before, is kept. A view that would get shorter is not."""
+    # the left view reached the end (row 150); the right stopped on row 120
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 220, 120)}
+    ends = {"right": [(250, 150)], "left": [(270, 120)]}
+
+    def pulled_back(view, end):
+        if view == "right":
+            return _line(150, 50, 232, 132), ("pulled back", end)  # off the row
+        return _from_tip(view, end)
+
+    def faint(view, end):
+        return _from_tip(view, end)[0], ("faint", view, end)
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], pulled_back, row_px=20, retrace_faint=faint)
+    assert decision.view == "right" and payload == ("faint", "right", (250, 150))
+    # without the faint reading the right view is not lengthened
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], pulled_back, row_px=20)
+    assert decision.view != "right"
+    # a faint reading that ends on the row but shorter than the old trace is not taken
+    lines = {"left": _line(200, 50, 300, 150), "right": _path((150, 50), (260, 120), (150, 122))}
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], pulled_back, row_px=20, retrace_faint=faint)
+    assert payload != ("faint", "right", (250, 150))
