@@ -46,7 +46,6 @@ class SmoothingSplines:
             raise ValueError(f"x must be 1-D with at least 5 points, got shape {x.shape}")
         if np.any(x[1:] - x[:-1] <= 0):
             raise ValueError("x must be strictly increasing")
-        n = len(x)
         self.x = x
         self.knots = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
         self.design = self._design(x, self.knots)
