@@ -261,6 +261,10 @@ class LSTMParams(DetectorParams):
         True,
         description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again; that choice stands where its tips are not in doubt",
     )
+    ridge_accept: float = Field(
+        0.6, gt=0, lt=1,
+        description="with ridge_fallback: its choice stands only where both views' tips reach this confidence on one rectified row (the line ends are many; a clutter end the refiner half believes, at the thread's depth in both views, is not enough)",
+    )
     ridge_prior: float = Field(
         0.05, gt=0, le=1, description="with ridge_fallback: the proposal confidence a line end is weighed by (as an LSTM confidence, see proposal_weight)",
     )
@@ -366,7 +370,7 @@ class LSTMDetector(Detector):
         view (``stereo_search``). When the tips chosen are still in doubt (`tips_in_doubt`), the
         ends of the longest lines in each view join its refined candidates (``ridge_fallback``,
         `with_line_ends`) and all of it is done once more; that choice stands if its tips are
-        not in doubt."""
+        not in doubt at ``ridge_accept``."""
         try:
             if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
                 refined = {v: self._seen[v][2] for v in ("left", "right")}
@@ -376,7 +380,7 @@ class LSTMDetector(Detector):
                     again = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
                     # the line ends are many and the refiner takes some for tips: only a
                     # confident pair on one row replaces the first choice
-                    if not self.tips_in_doubt(again):
+                    if not self.tips_in_doubt(again, level=max(self.threshold, self.params.ridge_accept)):
                         chosen = again
                 return chosen
         finally:
@@ -400,11 +404,13 @@ class LSTMDetector(Detector):
                     outputs = self._choose_both(outputs, refined, ctx)
         return outputs
 
-    def tips_in_doubt(self, outputs: dict[str, dict[str, Any]]) -> bool:
-        """Whether the reconciled tips are in doubt: a view's best candidate below the threshold
-        (or none), or the two tips on rectified rows farther apart than ``stereo_row_tolerance_px``."""
+    def tips_in_doubt(self, outputs: dict[str, dict[str, Any]], level: float | None = None) -> bool:
+        """Whether the reconciled tips are in doubt: a view's best candidate below ``level`` (the
+        threshold by default; or none), or the two tips on rectified rows farther apart than
+        ``stereo_row_tolerance_px``."""
+        level = self.threshold if level is None else level
         best = [np.asarray(outputs[v]["candidates"], np.float64).reshape(-1, 3) for v in ("left", "right")]
-        if any(len(b) == 0 or b[0, 2] < self.threshold for b in best):
+        if any(len(b) == 0 or b[0, 2] < level for b in best):
             return True
         return bool(abs(float(outputs["left"]["tip"][1]) - float(outputs["right"]["tip"][1])) > self.params.stereo_row_tolerance_px)
 

@@ -124,15 +124,16 @@ def test_reconcile_looks_at_the_line_ends_when_the_tips_are_in_doubt(fallback):
         assert reconciled["right"]["tip"].tolist() == [100.0, 250.0]
 
 
-@pytest.mark.parametrize("second_sure", [True, False])
-def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkeypatch, second_sure):
+@pytest.mark.parametrize("second_confidence, stands", [(0.9, True), (0.55, False), (0.2, False)])
+def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkeypatch, second_confidence, stands):
     """The first reconciliation is in doubt (the right view unsure); the one with the line ends
-    replaces it only if it gives a confident pair on one row."""
+    replaces it only if it gives a pair on one row that reaches ``ridge_accept`` (0.6) in both
+    views: 0.55 is above the threshold (0.5) but not enough."""
     detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
     detector.refiner = _EndRefiner()
     first = {"left": {"tip": np.array([500.0, 61.0]), "candidates": np.array([[500.0, 61.0, 0.9]])},
              "right": {"tip": np.array([100.0, 250.0]), "candidates": np.array([[100.0, 250.0, 0.3]])}}
-    second = {"left": {"tip": np.array([200.0, 150.0]), "candidates": np.array([[200.0, 150.0, 0.9 if second_sure else 0.2]])},
+    second = {"left": {"tip": np.array([200.0, 150.0]), "candidates": np.array([[200.0, 150.0, second_confidence]])},
               "right": {"tip": np.array([120.0, 151.0]), "candidates": np.array([[120.0, 151.0, 0.9]])}}
     calls = []
     monkeypatch.setattr(detector, "weigh_and_search", lambda outputs, refined, ctx: calls.append(refined) or (first if len(calls) == 1 else second))
@@ -141,5 +142,5 @@ def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkey
     detector._seen = {v: (picture, (0, 0), np.array([[1.0, 1.0, 0.5]])) for v in ("left", "right")}
     reconciled = detector.reconcile({v: dict(o) for v, o in first.items()}, _ctx())
     assert len(calls) == 2
-    assert reconciled["left"]["tip"].tolist() == ([200.0, 150.0] if second_sure else [500.0, 61.0])
+    assert reconciled["left"]["tip"].tolist() == ([200.0, 150.0] if stands else [500.0, 61.0])
 
