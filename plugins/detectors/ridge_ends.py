@@ -20,7 +20,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from skimage.morphology import skeletonize
-from suturekit.plugins.filters._hessian import eigen_terms, hessian
+from suturekit.plugins.filters import eigen_terms, hessian
 
 SHRINK = 2  # the line map is computed at half resolution (the thread stays at least a pixel wide)
 SIGMAS = (1.5, 3.0)  # Gaussian scales at half resolution: 3 and 6 px at full resolution
