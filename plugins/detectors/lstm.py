@@ -175,6 +175,13 @@ def suppress_nearby(candidates: np.ndarray, radius: float, limit: int | None = N
     return candidates[kept]
 
 
+def merge_candidates(candidates: np.ndarray, more: np.ndarray, radius: float) -> np.ndarray:
+    """Two sets of (x, y, confidence) candidates as one, best first (a stable sort: ties keep
+    ``candidates`` first), those within ``radius`` of a better one merged into it (`suppress_nearby`)."""
+    both = np.vstack([np.asarray(candidates, np.float64).reshape(-1, 3), np.asarray(more, np.float64).reshape(-1, 3)])
+    return suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], radius)
+
+
 def one_tip_posterior(probability: np.ndarray) -> np.ndarray:
     """Each candidate's probability of being THE tip when at most one of them is.
 
@@ -259,7 +266,7 @@ class LSTMParams(DetectorParams):
     )
     ridge_fallback: bool = Field(
         True,
-        description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again; that choice stands where its tips are not in doubt",
+        description="with refine: when the reconciled tips are in doubt (either below the threshold, or on different rectified rows), the ends of the image's longest lines (`ridge_end_points`) join each view's refined candidates and the views are reconciled again; that choice stands where both views' tips reach ridge_accept on one row",
     )
     ridge_accept: float = Field(
         0.6, gt=0, lt=1,
@@ -399,8 +406,7 @@ class LSTMDetector(Detector):
                 found = self.search_row(outputs[view]["candidates"], outputs[other]["candidates"], other)
                 if found is not None:
                     # the find competes with all of that view's refined candidates
-                    both = np.vstack([refined[other], found[None]])
-                    refined[other] = suppress_nearby(both[np.argsort(-both[:, 2], kind="stable")], self.params.nms_radius_px)
+                    refined[other] = merge_candidates(refined[other], found[None], self.params.nms_radius_px)
                     outputs = self._choose_both(outputs, refined, ctx)
         return outputs
 
@@ -421,8 +427,7 @@ class LSTMDetector(Detector):
         from .ridge_ends import ridge_end_points
 
         picture, (x0, y0) = self._seen[view][:2]
-        gray = picture if picture.ndim == 2 else cv2.cvtColor(picture, cv2.COLOR_BGR2GRAY)
-        ends = ridge_end_points(np.asarray(gray, np.float32))
+        ends = ridge_end_points(to_gray(picture))
         refined = np.asarray(refined, np.float64).reshape(-1, 3)
         if len(ends) and len(refined):
             local = refined[:, :2] - (x0, y0)
@@ -432,9 +437,7 @@ class LSTMDetector(Detector):
         found = self.refiner.refine(picture, np.column_stack([ends, np.full(len(ends), self.params.ridge_prior)]),
                                     prior_weight=self.params.proposal_weight)
         found[:, :2] += (x0, y0)
-        both = np.vstack([refined, found])
-        both = both[np.argsort(-both[:, 2], kind="stable")]
-        return suppress_nearby(both, self.params.nms_radius_px * picture.shape[1] / INPUT_SIZE[0])
+        return merge_candidates(refined, found, self.params.nms_radius_px * picture.shape[1] / INPUT_SIZE[0])
 
     def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """Each view's candidates chosen (`choose`) from its refined ones weighed by the other

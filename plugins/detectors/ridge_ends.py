@@ -8,9 +8,9 @@ many in a cluttered view, and the refiner, trained on the LSTM's proposals, take
 for tips; so the detector looks at them only where the two views' reconciled tips are in doubt
 (`suturekit.plugins.detectors.lstm.LSTMParams.ridge_fallback`).
 
-The line map is a two-scale Hessian measure (the filters' `hessian`) on the image shrunk by two (either polarity: the
-larger eigenvalue for a dark line, minus the smaller for a bright one, less half the other's
-magnitude so that blobs score low), scale-normalised (sigma squared). Its strongest pixels
+The line map is a two-scale Hessian measure (the filters' `hessian`) on the image shrunk by two
+(either polarity: the larger eigenvalue for a dark line, minus the smaller for a bright one, less
+half the other's magnitude so that blobs score low), scale-normalised (sigma squared). Its strongest pixels
 (above ``level`` of the 99.5th percentile) are closed (holes up to ``max_hole_px`` filled: a
 dark thread with a specular stripe on its axis is a tube, whose skeleton would be a loop
 without an end) and thinned; a skeleton pixel with exactly one neighbour is an end.
@@ -78,12 +78,8 @@ def ridge_end_points(
     sizes = stats[1:, cv2.CC_STAT_AREA]
     longest = [c + 1 for c in np.argsort(-sizes, kind="stable")[:components] if sizes[c] >= min_length_px]
     neighbours = cv2.filter2D(skeleton.astype(np.float32), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
-    ends = skeleton & (neighbours == 2)  # itself and one neighbour
-    points = []
-    for label in longest:
-        ys, xs = np.nonzero(ends & (labels == label))
-        points.extend(zip(xs, ys))
-    if not points:
-        return np.zeros((0, 2))
+    ys, xs = np.nonzero(skeleton & (neighbours == 2))  # itself and one neighbour
+    owner = labels[ys, xs]
+    points = np.concatenate([np.column_stack([xs, ys])[owner == label] for label in longest] or [np.zeros((0, 2))])
     # half-resolution pixel centres back to the image's (cv2.resize's mapping)
-    return (np.asarray(points, np.float64) + 0.5) * SHRINK - 0.5
+    return (points.astype(np.float64) + 0.5) * SHRINK - 0.5

@@ -99,7 +99,7 @@ def check_stereo(
         return retrace(view, end, junction_turn_deg=180.0)
 
     def retrace_faint(view: str, end: tuple[int, int]) -> tuple[np.ndarray, Trace] | None:
-        return retrace(view, end, end_level=min(params.end_level, params.stereo_end_level))
+        return retrace(view, end, end_level=params.stereo_end_level)  # below end_level (only wired then)
 
     def response_along(view: str, line: np.ndarray) -> np.ndarray:
         # along a whole line; on a thread of twin ridges read on its rims, not in the valley
