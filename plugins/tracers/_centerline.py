@@ -292,6 +292,7 @@ def locate_end(
     step: float = 0.25,
     last_fall: bool = False,
     across_px: float = 0.0,
+    inset_floor: float = 0.0,
 ) -> np.ndarray:
     """Place the far end of a centreline where the thread ends along its axis.
 
@@ -305,9 +306,11 @@ def locate_end(
     That is where the response's half-level contour closes round the end. The contour wraps the
     thread's body and its blur alike on every side, so across the thread it lies a half-width ρ
     from the centreline (`ridge_halfwidth`, measured on the same stretch), and round the rounded
-    end it lies ρ past the centreline's end; with ``cap`` the end is put ρ back inside. The
-    centreline is cut at the end or extended straight to it. If the response never falls, the
-    end is kept.
+    end it lies ρ past the centreline's end; the end is put ``inset``·(ρ - ``inset_floor``) back
+    inside (never outside): ``inset_floor`` (px) is the part of ρ that is the filter's own blur
+    rather than the thread, as what lies past a real end (its rounded cap, a puncture) grows with
+    the thread's width, not with the blur. The centreline is cut at the end or extended straight
+    to it. If the response never falls, the end is kept.
     """
     points = np.asarray(centerline, dtype=np.float64)
     if len(points) < 3:
@@ -366,7 +369,7 @@ def locate_end(
     end_s = axis_s[j - 1] + ((v0 - threshold) / (v0 - v1) if v0 != v1 else 0.0) * step
     if inset > 0:
         rho = ridge_halfwidth(points[ref], normals[ref], response, level=level)
-        end_s = max(end_s - inset * rho, axis_s[start])
+        end_s = max(end_s - inset * max(rho - inset_floor, 0.0), axis_s[start])
     if end_s <= length:
         end_point = np.array([np.interp(end_s, s, points[:, 0]), np.interp(end_s, s, points[:, 1])])
     else:

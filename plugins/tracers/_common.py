@@ -60,6 +60,7 @@ class TracerParams(Params):
     max_slowdown: float = Field(20.0, gt=1, description="end candidates must have been crossed by the front at most this many times slower than the thread's pace (arrival-map slope, eq. 12)")
     end_inset: float = Field(2.75, ge=0, le=10, description="the end lies this many half-widths of the response inside where the response falls along the axis (1: a clean rounded end; 2.75, measured on the synthetic scenes: the entry hole darkens past the end; 0: where it falls)")
     end_inset_bright: float | None = Field(None, ge=0, le=10, description="with the rectified image wired (input 'image'): end_inset for a thread brighter than its background in luma at the tip; a puncture is dark, so it prolongs a dark thread's response past the end (what end_inset allows for) but not a bright one's (1: a clean rounded end; None: end_inset always)")
+    end_inset_floor_px: float = Field(0.0, ge=0, le=10, description="end_inset counts the half-widths of the response less this many px (the filter's own blur, not the thread's width): the end lies end_inset x (half-width - this) inside where the response falls, as what lies past a real end (its cap, a puncture) grows with the thread's width (0: whole half-widths)")
     end_level: float = Field(0.5, ge=0, le=1, description="the end is where the response along the axis falls below this fraction of the thread's ridge level (0: keep the traced end)")
     tail_widening: float = Field(2.0, ge=0, le=10, description="with tail_level: points where the response is more than this many times as wide as along the thread do not count as thread either (a blob or puncture past the end; 0: width not checked)")
     max_turn_deg: float = Field(45.0, gt=0, le=180, description="when ends are weighed: a way down is thread only up to its first corner sharper than this between 8 px chords (the synthetic threads turn by at most ~40°)")
@@ -210,7 +211,7 @@ def finish(
         # path before it is centred)
         spread = twin_spread(centerline, response) if p.twin_ridges else 0.0
         centerline = locate_end(centerline, response, level=p.end_level, inset=p.end_inset, last_fall=p.end_last_fall,
-                                across_px=spread)
+                                across_px=spread, inset_floor=p.end_inset_floor_px)
     if p.anchor_tip and tip is not None:
         centerline = start_at(centerline, tip)
     length = polyline_length(centerline)
