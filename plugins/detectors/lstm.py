@@ -275,6 +275,14 @@ class LSTMParams(DetectorParams):
     ridge_prior: float = Field(
         0.05, gt=0, le=1, description="with ridge_fallback: the proposal confidence a line end is weighed by (as an LSTM confidence, see proposal_weight)",
     )
+    row_pairing: bool = Field(
+        True,
+        description="with refine: when the reconciled tips still lie on different rectified rows (the views cannot both be right, and no trace pairs them), the refiner looks along each view's tip row in the other view, whatever its confidence, and the pair with the higher product of the two views' probabilities is kept (`pair_on_rows`)",
+    )
+    row_pairing_min: float = Field(
+        0.25, ge=0, lt=1,
+        description="with row_pairing: a point found along the other view's tip row counts only from this refiner probability (0.25, measured on the tuning scenes: the finds below were clutter, and one view's own candidate a few rows off then still traces better)",
+    )
     one_tip: bool = Field(
         True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
     )
@@ -377,7 +385,8 @@ class LSTMDetector(Detector):
         view (``stereo_search``). When the tips chosen are still in doubt (`tips_in_doubt`), the
         ends of the longest lines in each view join its refined candidates (``ridge_fallback``,
         `with_line_ends`) and all of it is done once more; that choice stands if its tips are
-        not in doubt at ``ridge_accept``."""
+        not in doubt at ``ridge_accept``. Tips left on different rows are paired along them
+        (``row_pairing``, `pair_on_rows`)."""
         try:
             if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
                 refined = {v: self._seen[v][2] for v in ("left", "right")}
@@ -389,6 +398,8 @@ class LSTMDetector(Detector):
                     # confident pair on one row replaces the first choice
                     if not self.tips_in_doubt(again, level=max(self.threshold, self.params.ridge_accept)):
                         chosen = again
+                if self.params.row_pairing and self.rows_disagree(chosen):
+                    chosen = self.pair_on_rows(chosen)
                 return chosen
         finally:
             self._seen = {}
@@ -418,7 +429,35 @@ class LSTMDetector(Detector):
         best = [np.asarray(outputs[v]["candidates"], np.float64).reshape(-1, 3) for v in ("left", "right")]
         if any(len(b) == 0 or b[0, 2] < level for b in best):
             return True
+        return self.rows_disagree(outputs)
+
+    def rows_disagree(self, outputs: dict[str, dict[str, Any]]) -> bool:
+        """Whether the two tips lie on rectified rows farther apart than ``stereo_row_tolerance_px``."""
         return bool(abs(float(outputs["left"]["tip"][1]) - float(outputs["right"]["tip"][1])) > self.params.stereo_row_tolerance_px)
+
+    def pair_on_rows(self, outputs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        """The last resort for tips on different rectified rows: for each view's tip, the best
+        point the refiner finds along its row in the other view (`look_along_row`, at any
+        confidence); of the two pairs the one with the higher product of the views'
+        probabilities (the tip's reported confidence times the find's) replaces the other
+        view's tip, the find put first among its candidates. Where neither look finds a point
+        on the row, the outputs are returned as they are."""
+        best = None
+        for view, other in (("left", "right"), ("right", "left")):
+            given = np.asarray(outputs[view]["candidates"], np.float64).reshape(-1, 3)
+            if len(given) == 0 or other not in self._seen:
+                continue
+            found = self.look_along_row(given[0, :2], other, level=self.params.row_pairing_min)
+            if found is not None and (best is None or given[0, 2] * found[2] > best[0]):
+                best = (given[0, 2] * found[2], other, found)
+        if best is None:
+            return outputs
+        _, other, found = best
+        others = np.asarray(outputs[other]["candidates"], np.float64).reshape(-1, 3)
+        far = np.hypot(*(others[:, :2] - found[:2]).T) > self.params.nms_radius_px if len(others) else np.zeros(0, bool)
+        out = dict(outputs)
+        out[other] = {**outputs[other], "candidates": np.vstack([found[None], others[far]]), "tip": found[:2].copy()}
+        return out
 
     def with_line_ends(self, view: str, refined: np.ndarray) -> np.ndarray:
         """``refined`` (N, 3) with the view's line ends (`ridge_end_points` on the picture the
@@ -465,6 +504,23 @@ class LSTMDetector(Detector):
         x, y = given[0, :2]
         if np.any((others[:, 2] >= self.threshold) & (np.abs(others[:, 1] - y) <= tol)):
             return None
+        best = self.look_along_row((x, y), other, level=self.threshold)
+        if best is None:
+            return None
+        if len(others) and np.min(np.hypot(*(others[:, :2] - best[:2]).T)) <= self.params.nms_radius_px:
+            return None  # already a candidate there
+        return best
+
+    def look_along_row(self, point: Any, other: str, level: float = 0.0) -> np.ndarray | None:
+        """The refiner's best point (x, y, probability) along the rectified row of ``point`` in
+        the ``other`` view, on the side the disparity allows, looking every ``search_step_px``:
+        the refined looks still within ``stereo_row_tolerance_px`` of the row, inside the picture
+        the refiner saw and reaching ``level``, the most probable (the nearest the row of
+        equals); None where there is none, or the other view was not seen."""
+        seen = self._seen.get(other)
+        if seen is None:
+            return None
+        x, y = (float(v) for v in point)
         picture, (x0, y0) = seen[:2]
         width = picture.shape[1]
         # disparity x_left - x_right > 0: the right view's tip lies left of the left view's
@@ -474,14 +530,13 @@ class LSTMDetector(Detector):
             return None
         points = np.column_stack([xs - x0, np.full(len(xs), y - y0), np.zeros(len(xs))])
         refined = self.refiner.refine(picture, points)
+        inside = (refined[:, 0] >= 0) & (refined[:, 0] <= width - 1) & (refined[:, 1] >= 0) & (refined[:, 1] <= picture.shape[0] - 1)
         refined[:, :2] += (x0, y0)
-        ok = (refined[:, 2] >= self.threshold) & (np.abs(refined[:, 1] - y) <= tol)
-        if not ok.any():
+        ok = np.flatnonzero(inside & (refined[:, 2] >= level) & (np.abs(refined[:, 1] - y) <= self.params.stereo_row_tolerance_px))
+        if len(ok) == 0:
             return None
-        best = refined[np.flatnonzero(ok)[0]]
-        if len(others) and np.min(np.hypot(*(others[:, :2] - best[:2]).T)) <= self.params.nms_radius_px:
-            return None  # already a candidate there
-        return best
+        order = np.lexsort((np.abs(refined[ok, 1] - y), -refined[ok, 2]))
+        return refined[ok[order[0]]]
 
 
 def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, dict[str, str]]:

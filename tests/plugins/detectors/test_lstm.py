@@ -329,10 +329,77 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
     # below the threshold (before, both stayed candidates: a false positive beside the tip)
     right = reconciled["right"]["candidates"]
     assert right[:, :2].tolist() == [[300.0, 61.0]] and right[0, 2] >= 0.5
-    off = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False))
+    off = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, row_pairing=False))
     off.refiner, off._seen = _RowRefiner(), {"left": (picture, (0, 0), left), "right": (picture, (10, 20), nothing)}
     plain = off.reconcile({k: dict(v, candidates=v["candidates"][:1]) for k, v in outputs.items()}, _ctx(None))
     assert len(plain["right"]["candidates"]) == 1 and plain["right"]["tip"].tolist() == [100.0, 300.0]
+
+
+class _WeakRowRefiner(_RowRefiner):
+    """`_RowRefiner` with its tip found at probability ``p``."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def refine(self, picture, points):
+        out = super().refine(picture, points)
+        out[out[:, 2] == 0.9, 2] = self.p
+        return out
+
+
+def _pairing(detector, left, right, offsets=((0, 0), (10, 20))):
+    picture = np.zeros((100, 600), np.float32)
+    detector._seen = {v: (picture, o, c) for v, o, c in zip(("left", "right"), offsets, (left, right))}
+    outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": right[0, :2].copy(), "candidates": right}}
+    return detector.pair_on_rows(outputs)
+
+
+def test_tips_on_different_rows_are_paired_along_the_rows():
+    """The views' tips on rows 60 and 300 cannot both be the thread's; the refiner looks along
+    each tip's row in the other view, and the pair with the higher product of probabilities wins."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, ridge_fallback=False))
+    detector.refiner = _RowRefiner()
+    left, right = np.array([[500.0, 60.0, 0.3]]), np.array([[100.0, 300.0, 0.8]])
+    # along row 60 in the right view: (300, 61) at 0.9 (product 0.27); along row 300 in the
+    # left view (picture offset (0, 259)): (290, 300) at 0.9 (product 0.72): the left tip moves
+    paired = _pairing(detector, left, right, offsets=((0, 259), (10, 20)))
+    assert paired["left"]["tip"].tolist() == [290.0, 300.0] and paired["right"]["tip"].tolist() == [100.0, 300.0]
+    assert paired["left"]["candidates"].tolist() == [[290.0, 300.0, 0.9], [500.0, 60.0, 0.3]]
+    # the right tip more doubtful than the left: the right view's tip moves to the left's row
+    paired = _pairing(detector, np.array([[500.0, 60.0, 0.8]]), np.array([[100.0, 300.0, 0.2]]), offsets=((0, 259), (10, 20)))
+    assert paired["right"]["tip"].tolist() == [300.0, 61.0] and paired["left"]["tip"].tolist() == [500.0, 60.0]
+    # in reconcile, only where the rows disagree, and only with row_pairing
+    for pairing, expected in ((True, [300.0, 61.0]), (False, [100.0, 300.0])):
+        d = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, ridge_fallback=False, row_pairing=pairing))
+        d.refiner = _RowRefiner()
+        picture = np.zeros((100, 600), np.float32)
+        left, right = np.array([[500.0, 60.0, 0.9]]), np.array([[100.0, 300.0, 0.8]])
+        d._seen = {"left": (picture, (0, 0), left), "right": (picture, (10, 20), right)}
+        outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": right[0, :2].copy(), "candidates": right}}
+        assert d.reconcile(outputs, _ctx(None))["right"]["tip"].tolist() == expected
+
+
+@pytest.mark.parametrize("p, moves", [(0.3, True), (0.2, False)])
+def test_a_row_pairing_find_must_reach_row_pairing_min(p, moves):
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, row_pairing_min=0.25))
+    detector.refiner = _WeakRowRefiner(p)
+    paired = _pairing(detector, np.array([[500.0, 60.0, 0.9]]), np.array([[100.0, 300.0, 0.8]]))
+    assert paired["right"]["tip"].tolist() == ([300.0, 61.0] if moves else [100.0, 300.0])
+
+
+def test_a_look_refined_off_the_picture_is_not_a_find():
+    class Outside(_RowRefiner):
+        def refine(self, picture, points):
+            out = super().refine(picture, points)
+            out[out[:, 2] == 0.9, 0] = -3.0  # onto the replicated border left of the picture
+            return out
+
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
+    detector.refiner = Outside()
+    detector._seen = {"right": (np.zeros((100, 600), np.float32), (10, 20), np.zeros((0, 3)))}
+    assert detector.look_along_row((500.0, 60.0), "right", level=0.25) is None
+    detector.refiner = _RowRefiner()
+    assert detector.look_along_row((500.0, 60.0), "right", level=0.25).tolist() == [300.0, 61.0, 0.9]
 
 
 def test_stereo_support_is_the_best_candidate_on_the_row_at_positive_disparity():
@@ -374,7 +441,7 @@ def test_reconcile_prefers_the_tip_both_views_see():
     for view in ("left", "right"):  # the unsupported point falls below the threshold
         assert reconciled[view]["candidates"][:, 2].tolist() == sorted(reconciled[view]["candidates"][:, 2], reverse=True)
         assert len(reconciled[view]["candidates"]) == 1 and reconciled[view]["candidates"][0, 2] >= 0.45
-    alone = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False, stereo_weight=0.0))
+    alone = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False, stereo_weight=0.0, row_pairing=False))
     alone._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
     # without the weighing both views keep their own best, on different rows: the pair on one
     # row is still chosen (`Detector.reconcile`), but from candidates that each view kept alone

@@ -107,7 +107,8 @@ def test_reconcile_looks_at_the_line_ends_when_the_tips_are_in_doubt(fallback):
     """The right view's LSTM proposed only a clutter point on another row; the thread's end is
     the end of the one line in its picture. With the fallback the line's end is refined, and
     the pair on one row wins; without it the right view keeps the clutter point."""
-    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, ridge_fallback=fallback))
+    # row_pairing off: it would look along the left tip's row too (test_lstm tests it)
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, ridge_fallback=fallback, row_pairing=False))
     detector.refiner = _EndRefiner()
     left = np.array([[500.0, 61.0, 0.9]])
     clutter = np.array([[100.0, 250.0, 0.8]])
