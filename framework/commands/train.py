@@ -41,6 +41,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "candidates of --proposals); with --val, its threshold is chosen there by the whole detector's F1")
     p.add_argument("--proposals", metavar="MODEL", help="with --refiner: the LSTM model whose candidates it learns from (default: the bundled one)")
     p.add_argument("--patches", type=int, default=12000, metavar="N", help="with --refiner: patches per epoch (default: 12000)")
+    p.add_argument("--line-ends", action="store_true",
+                   help="with --refiner: the ends of each view's longest lines (what the detector's ridge_fallback proposes) are learnt from too")
     p.set_defaults(func=main)
 
 
@@ -69,6 +71,8 @@ def main(args: argparse.Namespace) -> int:
     if out.exists() and out.is_dir():
         raise UsageError(f"--out {out}: is a folder")
 
+    if args.line_ends and not args.refiner:
+        raise UsageError("--line-ends goes with --refiner (the LSTM learns from the labelled boxes only)")
     if args.refiner:
         return _train_refiner(args, out)
     from suturekit.plugins.detectors.training import TrainConfig, train_from_folder
@@ -92,7 +96,8 @@ def _train_refiner(args: argparse.Namespace, out: Path) -> int:
         train_refiner_from_folder,
     )
 
-    config = RefinerConfig(epochs=args.epochs, seed=args.seed, samples_per_epoch=args.patches, channels=1 if args.grey else 3)
+    config = RefinerConfig(epochs=args.epochs, seed=args.seed, samples_per_epoch=args.patches, channels=1 if args.grey else 3,
+                           line_ends=args.line_ends)
     if args.lr is not None:
         config.lr = args.lr
     train_refiner_from_folder(args.data, out, args.proposals, config, val_dir=args.val, threads=args.threads, progress=not args.no_progress)

@@ -83,18 +83,25 @@ def nearest_offsets(points: np.ndarray, tips: np.ndarray) -> np.ndarray:
 
 def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.ndarray], np.ndarray] | None,
                     channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False, scales: int = 1,
-                    context_scale: float = CONTEXT_SCALE) -> RefinerSamples:
+                    context_scale: float = CONTEXT_SCALE, line_ends: bool = False) -> RefinerSamples:
     """Contexts around every image's tips, hard negatives, proposals (``propose(image)`` → (N, 3)
-    candidates in the image's pixels, or None) and ``randoms`` random points (``scales`` = 2:
-    also in the image `shrink`ed by ``context_scale``). Scene views with a calibration are used
-    rectified and cut as the detector sees them."""
+    candidates in the image's pixels, or None; with ``line_ends`` also the ends of the image's
+    longest lines, `ridge_end_points`, as the detector's line-end fallback proposes them) and
+    ``randoms`` random points (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
+    Scene views with a calibration are used rectified and cut as the detector sees them."""
     contexts, offsets, kinds, groups, image_index, stat_pixels, shrunk_contexts = [], [], [], [], [], [], []
     for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
         rng = np.random.default_rng([seed, index])
         h, w = raw.shape[:2]
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
-        groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2)))]
         image = image_to_float(raw, channels)
+        if line_ends:
+            from suturekit.framework.imageops import to_gray
+
+            from .ridge_ends import ridge_end_points
+
+            proposals = np.vstack([proposals, ridge_end_points(to_gray(image))])
+        groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2)))]
         shrunk = shrink(image, context_scale) if scales == 2 else None
         stat_pixels.append(stat_sample(image, rng))
         for kind, points in groups_of_points:
@@ -142,6 +149,7 @@ class RefinerConfig:
     channels: int = 3
     scales: int = 2  # 2: a two-scale refiner (also the image shrunk by context_scale, `refiner.shrink`); 1: one scale
     context_scale: float = CONTEXT_SCALE
+    line_ends: bool = False  # the ends of each view's longest lines (`ridge_end_points`) among the proposals too
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -334,7 +342,7 @@ def train_refiner_from_folder(
                                                 threshold=TRAIN_PROPOSAL_THRESHOLD, max_candidates=TRAIN_PROPOSALS))
     t0 = time.perf_counter()
     samples = collect_samples(labelled, proposer.detect, config.channels, seed=config.seed, progress=progress, scales=config.scales,
-                              context_scale=config.context_scale)
+                              context_scale=config.context_scale, line_ends=config.line_ends)
     counts = {kind: int(np.sum(samples.kinds == k)) for k, kind in enumerate(KINDS)}
     log(f"{len(samples)} patches from {len(labelled)} images of {data_dir} {counts} in {time.perf_counter() - t0:.0f} s")
 
@@ -346,7 +354,7 @@ def train_refiner_from_folder(
     net = train_refiner(samples, config, progress=progress, on_epoch=on_epoch)
     seconds = time.perf_counter() - t0
     metadata: dict[str, Any] = {"seed": config.seed, "epochs": config.epochs, "images": len(labelled), "train_seconds": f"{seconds:.0f}",
-                                "proposals_from": str(proposer.model_path.name)}
+                                "proposals_from": str(proposer.model_path.name) + (" + line ends" if config.line_ends else "")}
     export_refiner(net, out, metadata, scales=config.scales, context_scale=config.context_scale)
     result: dict[str, Any] = {"out": str(out), "seconds": seconds, "patches": len(samples), "config": config.to_dict()}
     if val_dir is not None:

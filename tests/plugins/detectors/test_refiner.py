@@ -179,6 +179,28 @@ def test_collect_samples_visits_tips_negatives_proposals_and_randoms(tmp_path):
     assert np.allclose(samples.tip_offsets[tips], 0.0)  # a tip's patch is centred on it
 
 
+def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path):
+    import cv2
+    from suturekit.framework.imageops import to_gray
+    from suturekit.plugins.detectors.labels import LabelledImage
+    from suturekit.plugins.detectors.lstm import image_to_float
+    from suturekit.plugins.detectors.ridge_ends import ridge_end_points
+
+    image = np.full((200, 300, 3), 200, np.uint8)
+    cv2.line(image, (40, 60), (250, 140), (40, 40, 40), 5)  # one dark line: two ends
+    path = tmp_path / "img.png"
+    cv2.imwrite(str(path), image)
+    labelled = [LabelledImage(path, np.array([[40.0, 60.0]]), group="g", negatives=np.zeros((0, 2)))]
+    plain = rt.collect_samples(labelled, None, randoms=1, seed=0)
+    more = rt.collect_samples(labelled, None, randoms=1, seed=0, line_ends=True)
+    ends = ridge_end_points(to_gray(image_to_float(cv2.imread(str(path)), 3)))
+    assert len(ends) >= 2 and np.sum(plain.kinds == 2) == 0
+    assert np.sum(more.kinds == 2) == len(ends)  # the line's ends (and a spur's), as proposals
+    # the end at the tip is near it (a positive for the refiner), the other end far from it
+    near = np.sort(np.hypot(*more.tip_offsets[more.kinds == 2].T))
+    assert near[0] < 15 and near[-1] > 100
+
+
 # ------------------------------------------------------------------------------ two-scale refiner
 def test_shrink_maps_points_to_the_shrunk_pixels():
     from suturekit.plugins.detectors.refiner import CONTEXT_SCALE, shrink, to_shrunk_pixels
