@@ -277,7 +277,7 @@ class LSTMParams(DetectorParams):
     )
     row_pairing: bool = Field(
         True,
-        description="with refine: when the reconciled tips still lie on different rectified rows (the views cannot both be right, and no trace pairs them), the refiner looks along each view's tip row in the other view, whatever its confidence, and the pair with the higher product of the two views' probabilities is kept (`pair_on_rows`)",
+        description="with refine: when the reconciled tips still lie on different rectified rows (the views cannot both be right, and no trace pairs them), the refiner looks along each view's tip row in the other view (a find counts from row_pairing_min, below the threshold too) and the pair with the higher product of the two views' probabilities is kept (`pair_on_rows`)",
     )
     row_pairing_min: float = Field(
         0.25, ge=0, lt=1,
@@ -437,8 +437,8 @@ class LSTMDetector(Detector):
 
     def pair_on_rows(self, outputs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         """The last resort for tips on different rectified rows: for each view's tip, the best
-        point the refiner finds along its row in the other view (`look_along_row`, at any
-        confidence); of the two pairs the one with the higher product of the views'
+        point the refiner finds along its row in the other view (`look_along_row`, from
+        ``row_pairing_min``, below the threshold too); of the two pairs the one with the higher product of the views'
         probabilities (the tip's reported confidence times the find's) replaces the other
         view's tip, the find put first among its candidates. Where neither look finds a point
         on the row, the outputs are returned as they are."""
