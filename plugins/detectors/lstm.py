@@ -445,7 +445,7 @@ class LSTMDetector(Detector):
         best = None
         for view, other in (("left", "right"), ("right", "left")):
             given = np.asarray(outputs[view]["candidates"], np.float64).reshape(-1, 3)
-            if len(given) == 0 or other not in self._seen:
+            if len(given) == 0:
                 continue
             found = self.look_along_row(given[0, :2], other, level=self.params.row_pairing_min)
             if found is not None and (best is None or given[0, 2] * found[2] > best[0]):

@@ -27,11 +27,13 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
+from suturekit.framework.imageops import to_gray
 
 from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
 from .refiner import CONTEXT_SCALE, PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches, shrink, to_shrunk_pixels
+from .ridge_ends import ridge_end_points
 from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
@@ -96,10 +98,6 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
         image = image_to_float(raw, channels)
         if line_ends:
-            from suturekit.framework.imageops import to_gray
-
-            from .ridge_ends import ridge_end_points
-
             proposals = np.vstack([proposals, ridge_end_points(to_gray(image))])
         groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2)))]
         shrunk = shrink(image, context_scale) if scales == 2 else None
