@@ -1,10 +1,11 @@
 """Training the tip refiner (`suturekit.plugins.detectors.refiner`): patches, augmentation, loss,
 the loop and the ONNX export. Needs the ``[train]`` extra (torch, onnx).
 
-The refiner learns from the image around points of four kinds, each image's:
+The refiner learns from the image around points of these kinds, each image's:
 the tips, its hard negatives (a scene's other end of the thread, where it enters the tissue),
 the candidates a trained LSTM model proposes there (mostly near the tip or the other end, many
-on clutter) and a few random points. Around each a ``CONTEXT_PX`` square context is kept once
+on clutter), a few random points and, when asked (``line_ends``), the ends of the image's longest
+lines that the detector's line-end fallback proposes. Around each a ``CONTEXT_PX`` square context is kept once
 (for a two-scale refiner also one in the image shrunk by ``context_scale``); every epoch cuts a
 ``PATCH_PX`` patch from it (from both, with the same turn, mirror and scale about the same
 point) shifted, rotated by quarter turns, mirrored, scaled and re-toned at random. A patch's target is the tip's offset from its centre: the tip
@@ -37,7 +38,7 @@ from .ridge_ends import ridge_end_points
 from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
-KINDS = ("tip", "negative", "proposal", "random")
+KINDS = ("tip", "negative", "proposal", "random", "line_end")
 NO_TIP = 1e4  # offset stored when an image has no tip
 
 
@@ -87,9 +88,9 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
                     channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False, scales: int = 1,
                     context_scale: float = CONTEXT_SCALE, line_ends: bool = False) -> RefinerSamples:
     """Contexts around every image's tips, hard negatives, proposals (``propose(image)`` → (N, 3)
-    candidates in the image's pixels, or None; with ``line_ends`` also the ends of the image's
-    longest lines, `ridge_end_points`, as the detector's line-end fallback proposes them) and
-    ``randoms`` random points (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
+    candidates in the image's pixels, or None), ``randoms`` random points and with ``line_ends``
+    the ends of the image's longest lines (`ridge_end_points`, as the detector's line-end fallback
+    proposes them; a kind of their own, ``KINDS``) (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
     Scene views with a calibration are used rectified and cut as the detector sees them."""
     contexts, offsets, kinds, groups, image_index, stat_pixels, shrunk_contexts = [], [], [], [], [], [], []
     for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
@@ -97,9 +98,9 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
         h, w = raw.shape[:2]
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
         image = image_to_float(raw, channels)
-        if line_ends:
-            proposals = np.vstack([proposals, ridge_end_points(to_gray(image))])
-        groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2)))]
+        ends = ridge_end_points(to_gray(image)) if line_ends else np.zeros((0, 2))
+        groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2))),
+                            (4, ends)]
         shrunk = shrink(image, context_scale) if scales == 2 else None
         stat_pixels.append(stat_sample(image, rng))
         for kind, points in groups_of_points:
@@ -144,6 +145,7 @@ class RefinerConfig:
     negative_px: float = 14.0
     position_weight: float = 0.25  # of the L1 term (pixels / 4) against the cross-entropy
     other_weights: tuple[float, float, float] = (2.0, 2.0, 1.0)  # how often the other patches are of negatives, proposals, random points
+    line_end_weight: float = 1.0  # and, with line_ends, of line ends (a kind of their own: they outnumber the proposals)
     channels: int = 3
     scales: int = 2  # 2: a two-scale refiner (also the image shrunk by context_scale, `refiner.shrink`); 1: one scale
     context_scale: float = CONTEXT_SCALE
@@ -151,6 +153,17 @@ class RefinerConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def other_patch_p(kinds: np.ndarray, config: RefinerConfig) -> np.ndarray | None:
+    """The probability of drawing each of the non-tip samples of ``kinds``: each kind's share
+    of the other patches as its weight asks (``other_weights``, ``line_end_weight``) whatever its
+    count, among the kinds present; None when no kind present has a weight."""
+    kinds = np.asarray(kinds)
+    kind_weight = np.array([0.0, *config.other_weights, config.line_end_weight])[kinds]
+    counts = np.bincount(kinds, minlength=len(KINDS))[kinds]
+    p = kind_weight / np.maximum(counts, 1)
+    return p / p.sum() if p.sum() > 0 else None
 
 
 def make_patch_batch(samples: RefinerSamples, indices: Sequence[int], rng: np.random.Generator,
@@ -225,11 +238,7 @@ def train_refiner(samples: RefinerSamples, config: RefinerConfig, progress: bool
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     tips = np.flatnonzero(samples.kinds == 0)
     others = np.flatnonzero(samples.kinds != 0)
-    # each kind's share of the other patches as asked, whatever its count
-    kind_weight = np.array([0.0, *config.other_weights])[samples.kinds[others]]
-    counts = np.bincount(samples.kinds[others], minlength=len(KINDS))[samples.kinds[others]]
-    other_p = kind_weight / counts
-    other_p = other_p / other_p.sum() if other_p.sum() > 0 else None
+    other_p = other_patch_p(samples.kinds[others], config)
     per_epoch = max(1, config.samples_per_epoch // config.batch_size)
     total = per_epoch * config.epochs
     for epoch in range(config.epochs):

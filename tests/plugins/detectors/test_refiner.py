@@ -194,11 +194,24 @@ def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path)
     plain = rt.collect_samples(labelled, None, randoms=1, seed=0)
     more = rt.collect_samples(labelled, None, randoms=1, seed=0, line_ends=True)
     ends = ridge_end_points(to_gray(image_to_float(cv2.imread(str(path)), 3)))
-    assert len(ends) >= 2 and np.sum(plain.kinds == 2) == 0
-    assert np.sum(more.kinds == 2) == len(ends)  # the line's ends (and a spur's), as proposals
+    line_end = rt.KINDS.index("line_end")
+    assert len(ends) >= 2 and np.sum(plain.kinds == line_end) == 0
+    assert np.sum(more.kinds == line_end) == len(ends)  # the line's ends (and a spur's), a kind of their own
+    assert np.array_equal(np.bincount(plain.kinds), np.bincount(more.kinds[more.kinds != line_end]))  # the rest as without
     # the end at the tip is near it (a positive for the refiner), the other end far from it
-    near = np.sort(np.hypot(*more.tip_offsets[more.kinds == 2].T))
+    near = np.sort(np.hypot(*more.tip_offsets[more.kinds == line_end].T))
     assert near[0] < 15 and near[-1] > 100
+
+
+def test_each_kind_of_other_patch_gets_its_weights_share_whatever_its_count():
+    kinds = np.array([1] * 10 + [2] * 5 + [3] * 2 + [4] * 80)  # the line ends outnumber the rest
+    p = rt.other_patch_p(kinds, rt.RefinerConfig(other_weights=(2.0, 2.0, 1.0), line_end_weight=1.0))
+    shares = [p[kinds == k].sum() for k in (1, 2, 3, 4)]
+    assert np.allclose(shares, [2 / 6, 2 / 6, 1 / 6, 1 / 6]) and np.isclose(p.sum(), 1.0)
+    assert np.allclose(p[kinds == 4], p[kinds == 4][0])  # alike within a kind
+    # without line ends the shares are those of the three other kinds alone
+    p = rt.other_patch_p(kinds[kinds != 4], rt.RefinerConfig())
+    assert np.allclose([p[kinds[kinds != 4] == k].sum() for k in (1, 2, 3)], [0.4, 0.4, 0.2])
 
 
 # ------------------------------------------------------------------------------ two-scale refiner
@@ -327,3 +340,18 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     weighed = refiner.refine(image, candidates, prior_weight=0.7)
     assert np.allclose(weighed, expected, atol=1e-5)
     assert np.allclose(np.sort(refiner.refine(image, candidates)[:, 2]), np.sort(alone[:, 2]), atol=1e-6)
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--line-ends"], "--line-ends goes with --refiner"),
+    (["--refiner", "--line-ends", "--line-end-weight", "-1"], "--line-end-weight must be a finite number >= 0"),
+    (["--refiner", "--line-ends", "--line-end-weight", "nan"], "--line-end-weight must be a finite number >= 0"),
+])
+def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra, needle):
+    from suturekit.framework.cli import main
+
+    (tmp_path / "data").mkdir()
+    code = main(["train", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "m.onnx"), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "m.onnx").exists()
