@@ -46,6 +46,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="with --refiner: the ends of each view's longest lines (what the detector's ridge_fallback proposes) are learnt from too")
     p.add_argument("--line-end-weight", type=float, default=1.0, metavar="W",
                    help="with --line-ends: their share of the non-tip patches against negatives 2, proposals 2, random points 1 (default: 1)")
+    p.add_argument("--max-line-ends", type=int, default=12, metavar="N",
+                   help="with --line-ends: at most N line ends per image, drawn at random (default: 12; 0: all)")
     p.set_defaults(func=main)
 
 
@@ -78,6 +80,8 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError("--line-ends goes with --refiner (the LSTM learns from the labelled boxes only)")
     if not (args.line_end_weight >= 0 and math.isfinite(args.line_end_weight)):
         raise UsageError(f"--line-end-weight must be a finite number >= 0 (got {args.line_end_weight})")
+    if args.max_line_ends < 0:
+        raise UsageError(f"--max-line-ends must be >= 0 (got {args.max_line_ends})")
     if args.refiner:
         return _train_refiner(args, out)
     from suturekit.plugins.detectors.training import TrainConfig, train_from_folder
@@ -102,7 +106,8 @@ def _train_refiner(args: argparse.Namespace, out: Path) -> int:
     )
 
     config = RefinerConfig(epochs=args.epochs, seed=args.seed, samples_per_epoch=args.patches, channels=1 if args.grey else 3,
-                           line_ends=args.line_ends, line_end_weight=args.line_end_weight)
+                           line_ends=args.line_ends, line_end_weight=args.line_end_weight,
+                           max_line_ends=args.max_line_ends or None)
     if args.lr is not None:
         config.lr = args.lr
     train_refiner_from_folder(args.data, out, args.proposals, config, val_dir=args.val, threads=args.threads, progress=not args.no_progress)

@@ -86,11 +86,13 @@ def nearest_offsets(points: np.ndarray, tips: np.ndarray) -> np.ndarray:
 
 def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.ndarray], np.ndarray] | None,
                     channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False, scales: int = 1,
-                    context_scale: float = CONTEXT_SCALE, line_ends: bool = False) -> RefinerSamples:
+                    context_scale: float = CONTEXT_SCALE, line_ends: bool = False,
+                    max_line_ends: int | None = None) -> RefinerSamples:
     """Contexts around every image's tips, hard negatives, proposals (``propose(image)`` → (N, 3)
     candidates in the image's pixels, or None), ``randoms`` random points and with ``line_ends``
     the ends of the image's longest lines (`ridge_end_points`, as the detector's line-end fallback
-    proposes them; a kind of their own, ``KINDS``) (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
+    proposes them; a kind of their own, ``KINDS``; at most ``max_line_ends`` per image, drawn at
+    random, seeded) (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
     Scene views with a calibration are used rectified and cut as the detector sees them."""
     contexts, offsets, kinds, groups, image_index, stat_pixels, shrunk_contexts = [], [], [], [], [], [], []
     for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
@@ -99,6 +101,10 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
         image = image_to_float(raw, channels)
         ends = ridge_end_points(to_gray(image)) if line_ends else np.zeros((0, 2))
+        if max_line_ends is not None and len(ends) > max_line_ends:
+            # a draw of its own, so the random points stay those drawn without line ends
+            picked = np.random.default_rng([seed, index, 4]).choice(len(ends), size=max_line_ends, replace=False)
+            ends = ends[np.sort(picked)]
         groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2))),
                             (4, ends)]
         shrunk = shrink(image, context_scale) if scales == 2 else None
@@ -150,6 +156,7 @@ class RefinerConfig:
     scales: int = 2  # 2: a two-scale refiner (also the image shrunk by context_scale, `refiner.shrink`); 1: one scale
     context_scale: float = CONTEXT_SCALE
     line_ends: bool = False  # the ends of each view's longest lines (`ridge_end_points`) among the proposals too
+    max_line_ends: int | None = 12  # with line_ends: at most this many per image, drawn at random (~49 per view; each a stored context)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -349,7 +356,8 @@ def train_refiner_from_folder(
                                                 threshold=TRAIN_PROPOSAL_THRESHOLD, max_candidates=TRAIN_PROPOSALS))
     t0 = time.perf_counter()
     samples = collect_samples(labelled, proposer.detect, config.channels, seed=config.seed, progress=progress, scales=config.scales,
-                              context_scale=config.context_scale, line_ends=config.line_ends)
+                              context_scale=config.context_scale, line_ends=config.line_ends,
+                              max_line_ends=config.max_line_ends)
     counts = {kind: int(np.sum(samples.kinds == k)) for k, kind in enumerate(KINDS)}
     log(f"{len(samples)} patches from {len(labelled)} images of {data_dir} {counts} in {time.perf_counter() - t0:.0f} s")
 

@@ -198,6 +198,8 @@ def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path)
     assert len(ends) >= 2 and np.sum(plain.kinds == line_end) == 0
     assert np.sum(more.kinds == line_end) == len(ends)  # the line's ends (and a spur's), a kind of their own
     assert np.array_equal(np.bincount(plain.kinds), np.bincount(more.kinds[more.kinds != line_end]))  # the rest as without
+    capped = rt.collect_samples(labelled, None, randoms=1, seed=0, line_ends=True, max_line_ends=1)
+    assert np.sum(capped.kinds == line_end) == 1 and np.array_equal(capped.kinds[capped.kinds != line_end], plain.kinds)
     # the end at the tip is near it (a positive for the refiner), the other end far from it
     near = np.sort(np.hypot(*more.tip_offsets[more.kinds == line_end].T))
     assert near[0] < 15 and near[-1] > 100
@@ -346,6 +348,7 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     (["--line-ends"], "--line-ends goes with --refiner"),
     (["--refiner", "--line-ends", "--line-end-weight", "-1"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--line-end-weight", "nan"], "--line-end-weight must be a finite number >= 0"),
+    (["--refiner", "--line-ends", "--max-line-ends", "-2"], "--max-line-ends must be >= 0"),
 ])
 def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra, needle):
     from suturekit.framework.cli import main
