@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -21,6 +23,10 @@ TIP_LINE_LATERAL_PX = 3.0
 TIP_LINE_APART_DEG = 60.0
 TIP_LINE_SWITCH_RATIO = 4.0
 TIP_RING_SHARE_PCT = 3.0  # the thread's crossing of the ring: a few % of its pixels
+# The two views' thread colours (their directions from the background) disagree below this
+# cosine (`stereo_thread_colour`): on the tuning scenes sound pairs lie above 0.58, the pairs
+# where one view read a shadow or a crease at 0.15 and -0.05.
+STEREO_COLOUR_MIN_COS = 0.5
 
 
 def check_box(box, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
@@ -201,7 +207,8 @@ def _darker_or_brighter(background: float, low: float, high: float) -> str:
     return "dark" if background - low >= high - background else "bright"
 
 
-def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bool = False):
+def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bool = False, thread: np.ndarray | None = None,
+                  colours: TipColours | None = None):
     """A grey image in which the thread stands out as much as its colour allows, and its polarity.
 
     Luma (`to_gray`) can all but erase a coloured thread: a violet thread on a dark blue drape, a
@@ -212,36 +219,62 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bo
     |d|² / Σ|d| ≥ the contrast in any single channel's share of luma. Grey images, a tip off the
     image or a thread of the background's own colour fall back on `to_gray` and `auto_polarity`.
     With ``return_level`` also the thread's own grey level (its colour projected like the image;
-    None on the fallbacks), for `local_polarity`.
+    None on the fallbacks), for `local_polarity`. ``thread`` (BGR in [0, 1], as `tip_colours`
+    gives it): the thread's colour, instead of the one read at the tip (`stereo_thread_colour`:
+    the colour both views agree on). ``colours``: this image's `tip_colours` at ``tip``, when
+    already read (not read again).
     """
-    gray, polarity, level = _contrast_gray(image, tip)
+    gray, polarity, level = _contrast_gray(image, tip, thread, colours)
     return (gray, polarity, level) if return_level else (gray, polarity)
 
 
-def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarray, str, float | None]:
+@dataclass(frozen=True)
+class TipColours:
+    """The colours `contrast_gray` reads at a tip: the image as unit colour (`unit_colour`), the
+    thread's colour there (checked, `_checked_colour`) and its background's (BGR in [0, 1])."""
+
+    colour: np.ndarray
+    thread: np.ndarray
+    background: np.ndarray
+
+
+def tip_colours(image: np.ndarray, tip: np.ndarray | None) -> TipColours | None:
+    """The thread's and its background's colour at the tip (see `contrast_gray`); None where
+    `contrast_gray` falls back on luma (a grey image, a tip off the image, no colour difference)."""
     image = np.asarray(image)
     if tip is None or image.ndim != 3 or image.shape[2] < 3:
-        gray = to_gray(image)
-        return gray, auto_polarity(gray, tip), None
+        return None
     colour = unit_colour(image[:, :, :3])
-    height, width = colour.shape[:2]
     window = _tip_window(colour, tip)
     if window is None:
-        gray = to_gray(image)
-        return gray, auto_polarity(gray, None), None
+        return None
     patch = cv2.GaussianBlur(np.ascontiguousarray(window[0]), (0, 0), 1.0)
     disc, ring = patch[_disc(window[1])], patch[_ring_of(window[1])]
     if not (disc.size and ring.size):
-        gray = to_gray(image)
-        return gray, auto_polarity(gray, tip), None
+        return None
     background = np.median(ring, axis=0)
     far = np.linalg.norm(disc - background, axis=1)
     thread = disc[far >= np.percentile(far, 75.0)].mean(axis=0)
     thread = _checked_colour(colour, tip, disc, ring, background, thread)
-    direction = (thread - background).astype(np.float64)
-    if np.abs(direction).sum() < 1e-4:  # no colour difference to use
+    if np.abs(thread - background).sum() < 1e-4:  # no colour difference to use
+        return None
+    return TipColours(colour, np.asarray(thread, np.float64), np.asarray(background, np.float64))
+
+
+def _contrast_gray(image: np.ndarray, tip: np.ndarray | None, thread: np.ndarray | None = None,
+                   colours: TipColours | None = None) -> tuple[np.ndarray, str, float | None]:
+    found = colours if colours is not None else tip_colours(image, tip)
+    if found is None:
+        gray = to_gray(image)
+        window = _tip_window(gray, tip) if tip is not None else None
+        return gray, auto_polarity(gray, tip if window is not None else None), None
+    colour = found.colour
+    thread = found.thread if thread is None else np.asarray(thread, np.float64)
+    direction = (thread - found.background).astype(np.float64)
+    if np.abs(direction).sum() < 1e-4:  # the colour given is the background's own
         gray = to_gray(image)
         return gray, auto_polarity(gray, tip), None
+    height, width = colour.shape[:2]
     weights = direction / np.abs(direction).sum()
     offset = -np.minimum(weights, 0.0).sum()
     gray = cv2.transform(colour, weights.reshape(1, 3).astype(np.float32)).reshape(height, width)
@@ -249,6 +282,48 @@ def _contrast_gray(image: np.ndarray, tip: np.ndarray | None) -> tuple[np.ndarra
     np.clip(gray, 0.0, 1.0, out=gray)
     level = float(np.clip(thread @ weights + offset, 0.0, 1.0))
     return np.ascontiguousarray(gray, dtype=np.float32), "bright", level
+
+
+def _line_score_along(colour: np.ndarray, tip: np.ndarray, direction: np.ndarray) -> float:
+    """`tip_line_score` of the unit-colour image projected onto ``direction`` (the thread the
+    bright side), computed on the window round the tip that it reads."""
+    unit = (direction / np.linalg.norm(direction)).astype(np.float32)
+    x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
+    reach = int(np.ceil(max(TIP_LINE_RADII) + TIP_LINE_LATERAL_PX)) + 8
+    x0, y0 = max(0, round(x) - reach), max(0, round(y) - reach)
+    crop = colour[y0 : round(y) + reach + 1, x0 : round(x) + reach + 1]
+    gray = cv2.transform(np.ascontiguousarray(crop), unit.reshape(1, 3)).reshape(crop.shape[:2])
+    return tip_line_score(gray, np.array([x - x0, y - y0]))
+
+
+def stereo_thread_colour(found: dict[str, TipColours], tips: dict[str, np.ndarray],
+                         min_cos: float = STEREO_COLOUR_MIN_COS) -> np.ndarray | None:
+    """The thread's colour for both views where their own readings disagree, else None.
+
+    Both views see one thread, so its colour's direction from the background (`contrast_gray`)
+    should agree; where the cosine between the two views' directions is below ``min_cos``, one
+    view read a shadow, a crease or a highlight at its tip. Each view's reading is then tried in
+    both views (against each view's own background) and the one that shows a line ending at the
+    tip more clearly in the two together (`tip_line_score`, summed) is returned, for both.
+    ``found``: each view's `tip_colours` (both needed), ``tips`` the tips in the same pixels."""
+    if set(found) != {"left", "right"}:
+        return None
+    directions = {v: found[v].thread - found[v].background for v in found}
+    cos = float(directions["left"] @ directions["right"]) / (
+        float(np.linalg.norm(directions["left"]) * np.linalg.norm(directions["right"])) + 1e-12)
+    if cos >= min_cos:
+        return None
+
+    def score(thread: np.ndarray) -> float:
+        total = 0.0
+        for v in ("left", "right"):
+            d = thread - found[v].background
+            total += _line_score_along(found[v].colour, tips[v], d) if np.abs(d).sum() > 1e-4 else 0.0
+        return total
+
+    candidates = [found["left"].thread, found["right"].thread]
+    scores = [score(c) for c in candidates]
+    return candidates[int(np.argmax(scores))]
 
 
 def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, ring: np.ndarray,
@@ -275,18 +350,10 @@ def _checked_colour(colour: np.ndarray, tip: np.ndarray, disc: np.ndarray, ring:
     if not others:
         return thread
 
-    def score(direction: np.ndarray) -> float:
-        unit = (direction / np.linalg.norm(direction)).astype(np.float32)
-        x, y = (float(v) for v in np.asarray(tip, dtype=np.float64).reshape(2))
-        reach = int(np.ceil(max(TIP_LINE_RADII) + TIP_LINE_LATERAL_PX)) + 8
-        x0, y0 = max(0, round(x) - reach), max(0, round(y) - reach)
-        crop = colour[y0 : round(y) + reach + 1, x0 : round(x) + reach + 1]
-        gray = cv2.transform(np.ascontiguousarray(crop), unit.reshape(1, 3)).reshape(crop.shape[:2])
-        return tip_line_score(gray, np.array([x - x0, y - y0]))
-
-    scores = [score(other - background) for other in others]
+    scores = [_line_score_along(colour, tip, other - background) for other in others]
     best = int(np.argmax(scores))
-    return others[best] if scores[best] > TIP_LINE_SWITCH_RATIO * max(score(thread - background), 0.0) else thread
+    own = _line_score_along(colour, tip, thread - background)
+    return others[best] if scores[best] > TIP_LINE_SWITCH_RATIO * max(own, 0.0) else thread
 
 
 # The neighbourhood a thread is compared with, for a polarity per pixel: wide enough that the

@@ -106,6 +106,12 @@ class Plugin(ABC):
         """
         return outputs
 
+    @property
+    def reconciles(self) -> bool:
+        """Whether `reconcile` may change anything, so the runner must wait for both views after
+        this stage (by default: whether the class overrides it)."""
+        return type(self).reconcile is not Plugin.reconcile
+
     @classmethod
     def describe(cls) -> str:
         doc = (cls.__doc__ or "").strip().splitlines()
@@ -191,6 +197,10 @@ class FilterParams(Params):
         return self
 
     w: float = Field(0.1, ge=0, description="constant cost w added to the potential (eq. 9); see suturekit.framework.potential for the defaults")
+    stereo_colour: bool = Field(
+        True,
+        description="with grey='contrast': the two views' thread colours at the tip are compared, and where their directions from the background disagree (one view read a shadow, a crease or a highlight) the reading that shows a line ending at the tip more clearly in both views is used in both (`stereo_thread_colour`); off: each view its own",
+    )
 
 
 class Filter(Plugin):
@@ -240,32 +250,77 @@ class Filter(Plugin):
         return np.where(dark, response_dark, response_bright), np.where(dark, scale_dark, scale_bright)
 
     def run(self, inputs: dict[str, Any], ctx: StageContext) -> dict[str, Any]:
+        from .imageops import tip_colours
+
+        p = self.params
+        image, tip = inputs["image"], inputs.get("tip")
+        # On a rectified view only the pixels that show the original image count (no thread in
+        # the replicated border's streaks): the filter may compute just their box.
+        rect, view = getattr(ctx, "rectification", None), getattr(ctx, "view", None)
+        valid, box = None, None
+        if rect is not None and view is not None and hasattr(rect, "valid_mask"):
+            valid = rect.valid_mask(view)
+            if valid.shape == image.shape[:2]:
+                box = rect.valid_box(view) if hasattr(rect, "valid_box") else None
+            else:
+                valid = None
+        colours = None
+        if p.grey == "contrast" and p.stereo_colour and tip is not None and view is not None:  # type: ignore[attr-defined]
+            # kept for `reconcile`, which may filter this view again with the other's colour
+            colours = tip_colours(image, tip)
+            self.__dict__.setdefault("_seen", {})[view] = (image, tip, valid, box, colours)
+        return self._filter(image, tip, valid, box, ctx.log if ctx is not None else (lambda name, value: None), colours=colours)
+
+    @property
+    def reconciles(self) -> bool:
+        return self.params.grey == "contrast" and self.params.stereo_colour  # type: ignore[attr-defined]
+
+    def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
+        """With ``stereo_colour`` (grey='contrast'): where the two views read the thread's colour
+        at the tip differently (`stereo_thread_colour`), the view whose reading lost is filtered
+        again with the other's."""
+        from .imageops import stereo_thread_colour
+
+        try:
+            seen = self.__dict__.get("_seen", {})  # each view's image, tip and reading (`run`)
+            if set(seen) != {"left", "right"} or seen["left"][4] is None or seen["right"][4] is None:
+                return outputs
+            found = {v: seen[v][4] for v in seen}
+            thread = stereo_thread_colour(found, {v: seen[v][1] for v in seen})
+            if thread is None:
+                return outputs
+            out = dict(outputs)
+            for view in ("left", "right"):
+                if np.array_equal(thread, found[view].thread):
+                    continue
+                image, tip, valid, box, colours = seen[view]
+                out[view] = self._filter(image, tip, valid, box, lambda name, value, v=view: ctx.log(name, value, view=v),
+                                         thread=thread, colours=colours)
+                ctx.log("colour_from_other_view", np.asarray(thread, np.float32), view=view)
+            return out
+        finally:
+            self._seen = {}
+
+    def _filter(self, image: np.ndarray, tip: Any, valid: np.ndarray | None, box: Any, log: Callable[[str, Any], None],
+                thread: np.ndarray | None = None, colours: Any = None) -> dict[str, Any]:
+        """The outputs for one view: grey conversion, polarity, response, mask and potential
+        (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
+        ``colours`` the readings at the tip when already made, `tip_colours`)."""
         from .imageops import auto_polarity, contrast_gray, local_polarity, tip_contrast, to_gray
         from .potential import potential_image
 
         p = self.params
         polarity = p.polarity  # type: ignore[attr-defined]
-        tip = inputs.get("tip")
         level = None  # the thread's own grey level, when the colour gives it
         if p.grey == "contrast":  # type: ignore[attr-defined]
-            gray, at_tip, level = contrast_gray(inputs["image"], tip, return_level=True)
+            gray, at_tip, level = contrast_gray(image, tip, return_level=True, thread=thread, colours=colours)
         else:
-            gray = to_gray(inputs["image"])
+            gray = to_gray(image)
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
         dark = local_polarity(gray, tip, at_tip, level=level) if polarity == "local" and tip is not None else None
         contrast = tip_contrast(gray, tip, at_tip, level) if tip is not None else None
-        # On a rectified view only the pixels that show the original image count (no thread in
-        # the replicated border's streaks): the filter may compute just their box.
-        rect = getattr(ctx, "rectification", None)
-        valid, box = None, None
-        if rect is not None and ctx.view is not None and hasattr(rect, "valid_mask"):
-            valid = rect.valid_mask(ctx.view)
-            if valid.shape == gray.shape:
-                box = rect.valid_box(ctx.view) if hasattr(rect, "valid_box") else None
-            else:
-                valid = None
         if dark is not None:
-            ctx.log("dark", dark)
+            log("dark", dark)
             response, scale = self.enhance_local(gray, dark, contrast, box)
         else:
             response, scale = self.enhance_thread(gray, at_tip, contrast, box)

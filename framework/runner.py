@@ -171,7 +171,7 @@ class Runner:
     def _segments(self) -> list[list[str]]:
         """The stages in order, in runs that go through without waiting for the other view:
         consecutive per-view stages, each run ending at a stage whose plugin reconciles the two
-        views (`Plugin.reconcile` overridden) or before a stereo stage. A stereo stage is a run
+        views (`Plugin.reconciles`) or before a stereo stage. A stereo stage is a run
         of its own."""
         segments: list[list[str]] = []
         open_run = False
@@ -184,7 +184,7 @@ class Runner:
                 segments[-1].append(name)
             else:
                 segments.append([name])
-            open_run = type(self.plugins[name]).reconcile is Plugin.reconcile
+            open_run = not self.plugins[name].reconciles
         return segments
 
     def _run_views(

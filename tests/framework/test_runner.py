@@ -82,3 +82,9 @@ def test_the_earliest_failing_stage_is_reported_and_what_came_before_it_kept(run
         runner.run(*pair(), ideal_calibration())
     assert failure.value.stage == "enhance" and failure.value.view == "right"
     assert failure.value.detected_tips_px is not None  # the detector's outputs were kept
+
+
+def test_a_filter_that_reconciles_the_views_ends_a_stretch(fake_plugins, fake_pipeline, monkeypatch):
+    runner = Runner(prepare_pipeline(fake_pipeline))
+    monkeypatch.setattr(type(runner.plugins["enhance"]), "reconciles", property(lambda self: True))
+    assert runner._segments() == [["detect"], ["enhance"], ["arrival", "trace"], ["match"]]
