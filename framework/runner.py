@@ -111,28 +111,97 @@ class Runner:
                 recording.log_image(v, images[v])
 
         outputs: dict[tuple[str, str | None], dict[str, Any]] = {("input", v): {"image": images[v]} for v in VIEWS}
+        failure: ReconstructionError | None = None
+        points_mm, length_mm = None, None
         try:
             points_mm, length_mm = self._run_stages(outputs, images, rect, recording, timings)
+        except ReconstructionError as exc:  # no thread from these tips: the detector's alternatives may give one
+            failure = exc
         except SuturekitError as exc:
             # no result.json on failure (the contract), but what the detector found is kept
             if exc.detected_tips_px is None:
                 exc.detected_tips_px = self._detected_tips(outputs, rect)
             raise
+        offer = self._detector_offer(outputs)
+        if offer.get("alternatives") and (length_mm is None or length_mm < offer["below_mm"]):
+            t0 = time.perf_counter()
+            retried = self._alternatives(outputs, images, rect, length_mm, offer["alternatives"])
+            timings["alternatives"] = time.perf_counter() - t0
+            if retried is not None:
+                outputs, points_mm, length_mm = retried
+                failure = None
+                self._log_retry(recording, outputs, rect, points_mm)
+        if failure is not None:
+            if failure.detected_tips_px is None:
+                failure.detected_tips_px = self._detected_tips(outputs, rect)
+            raise failure
         timings["total"] = time.perf_counter() - t_start
 
         result = self._result(outputs, rect, points_mm, length_mm, timings)
         return RunOutput(result=result, outputs=outputs, timings=timings, rectification=rect, pipeline=pipeline)
 
+    def _detector_offer(self, outputs: dict) -> dict[str, Any]:
+        """The detector's offer of other tip pairs (its outputs ``alternatives``, (K, 2) per view,
+        row k of each view one pair, and ``alternatives_below_mm``), or {} when it made none."""
+        detector = self.pipeline.stage_of_kind("detector").name
+        found = [outputs.get((detector, v)) or {} for v in VIEWS]
+        if not all("alternatives" in f for f in found):
+            return {}
+        pairs = [np.asarray(f["alternatives"], np.float64).reshape(-1, 2) for f in found]
+        count = min(len(p) for p in pairs)
+        return {"alternatives": [tuple(p[k] for p in pairs) for k in range(count)],
+                "below_mm": float(found[0].get("alternatives_below_mm", 0.0))}
+
+    def _alternatives(self, outputs: dict, images: dict[str, np.ndarray], rect: Any, length_mm: float | None,
+                      alternatives: list[tuple[np.ndarray, np.ndarray]]) -> tuple[dict, np.ndarray, float] | None:
+        """For a run from the chosen tips that failed (``length_mm`` None) or gave a thread shorter
+        than the detector's ``alternatives_below_mm``: every stage after the detector runs again
+        from each of the detector's other tip pairs (``alternatives``, `_detector_offer`); the
+        longest thread of them all is kept: (its outputs, points, length), or None where the
+        chosen one stands. These runs are not recorded as they go (the winner's outputs are
+        logged after, `_log_retry`)."""
+        detector = self.pipeline.stage_of_kind("detector").name
+        segments = self._segments()
+        if [detector] not in segments:
+            return None  # the detector shares its run of stages: nothing to start after it
+        start = segments.index([detector]) + 1
+        before = {name for segment in segments[:start] for name in segment} | {"input"}
+        best: tuple[float, tuple[dict, np.ndarray, float] | None] | None = None if length_mm is None else (length_mm, None)
+        for k, tips in enumerate(alternatives):
+            trial = {key: value for key, value in outputs.items() if key[0] in before}
+            for view, tip in zip(VIEWS, tips):
+                trial[(detector, view)] = {**outputs[(detector, view)], "tip": np.asarray(tip, np.float64).copy(), "alternative": k}
+            try:
+                points, length = self._run_stages(trial, images, rect, RunRecording(None), {}, start=start)
+            except ReconstructionError:
+                continue
+            if best is None or length > best[0]:
+                best = (length, (trial, points, length))
+        return None if best is None else best[1]
+
+    def _log_retry(self, recording: RunRecording, outputs: dict, rect: Any, points_mm: np.ndarray) -> None:
+        """Log the outputs of the stages a winning alternative ran (`_alternatives`) over the first ones."""
+        if not recording.enabled:
+            return
+        detector = self.pipeline.stage_of_kind("detector").name
+        segments = self._segments()
+        for name in [name for segment in segments[segments.index([detector]):] for name in segment]:
+            self._log_outputs(recording, name, outputs)
+        matched = outputs[(self.pipeline.stage_of_kind("matcher").name, None)]
+        recording.log_world(points_mm, _keypoints_3d(matched, rect))
+
     def _run_stages(
-        self, outputs: dict, images: dict[str, np.ndarray], rect: Any, recording: RunRecording, timings: dict[str, float]
+        self, outputs: dict, images: dict[str, np.ndarray], rect: Any, recording: RunRecording, timings: dict[str, float],
+        start: int = 0,
     ) -> tuple[np.ndarray, float]:
-        """Every stage in order, then the triangulation; ``outputs`` and ``timings`` filled as
+        """Every stage in order (from the ``start``-th run of stages, `_segments`: those before
+        it already in ``outputs``), then the triangulation; ``outputs`` and ``timings`` filled as
         they go (so a failure leaves what came before it)."""
         from .reconstruct import reconstruct
 
         pipeline = self.pipeline
         height, width = images["left"].shape[:2]
-        for segment in self._segments():
+        for segment in self._segments()[start:]:
             first = pipeline.stages[segment[0]]
             if first.per_view:
                 self._run_views(segment, outputs, rect, (height, width), recording, timings)

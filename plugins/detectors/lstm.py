@@ -283,6 +283,16 @@ class LSTMParams(DetectorParams):
         0.25, ge=0, lt=1,
         description="with row_pairing: a point found along the other view's tip row counts only from this refiner probability (0.25, measured on the tuning scenes: the finds below were clutter, and one view's own candidate a few rows off then still traces better)",
     )
+    alternatives: int = Field(
+        0, ge=0, le=5,
+        description="with refine: offer up to this many other tip pairs on one rectified row (from the refined candidates, by the product of the two views' probabilities, each differing from the chosen pair and from each other in a view); the runner traces from them when the chosen pair's run fails or its thread is shorter than alternatives_below_mm, and keeps the longest thread (0: none offered)",
+    )
+    alternatives_below_mm: float = Field(
+        0.0, ge=0, description="with alternatives: they are also tried when the thread from the chosen tips is shorter than this (mm; 0: only when its run fails)",
+    )
+    alternatives_min: float = Field(
+        0.01, ge=0, lt=1, description="with alternatives: a pair is offered only where the product of its two refiner probabilities reaches this",
+    )
     one_tip: bool = Field(
         True, description="with refine: a view shows one free end, so a candidate's confidence is the probability that it is the tip and no other is",
     )
@@ -400,6 +410,8 @@ class LSTMDetector(Detector):
                         chosen = again
                 if self.params.row_pairing and self.rows_disagree(chosen):
                     chosen = self.pair_on_rows(chosen)
+                if self.params.alternatives:
+                    chosen = self.with_alternatives(chosen, refined)
                 return chosen
         finally:
             self._seen = {}
@@ -430,6 +442,20 @@ class LSTMDetector(Detector):
         if any(len(b) == 0 or b[0, 2] < level for b in best):
             return True
         return self.rows_disagree(outputs)
+
+    def with_alternatives(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+        """``outputs`` with each view's ``alternatives`` (K, 2) and ``alternatives_below_mm``: row k of
+        the two views is the k-th other tip pair to trace from (`alternative_pairs`), for the runner
+        (`Runner.run`), when the chosen pair's run fails or gives a short thread."""
+        radius = self.params.nms_radius_px * max(self._seen[v][0].shape[1] for v in ("left", "right")) / INPUT_SIZE[0]
+        pairs = alternative_pairs(refined["left"], refined["right"], outputs["left"]["tip"], outputs["right"]["tip"],
+                                  tolerance=self.params.stereo_row_tolerance_px, apart_px=radius,
+                                  limit=self.params.alternatives, min_product=self.params.alternatives_min)
+        out = dict(outputs)
+        for k, view in enumerate(("left", "right")):
+            out[view] = {**outputs[view], "alternatives": np.array([pair[k] for pair in pairs], np.float64).reshape(-1, 2),
+                         "alternatives_below_mm": float(self.params.alternatives_below_mm)}
+        return out
 
     def rows_disagree(self, outputs: dict[str, dict[str, Any]]) -> bool:
         """Whether the two tips lie on rectified rows farther apart than ``stereo_row_tolerance_px``."""
@@ -537,6 +563,31 @@ class LSTMDetector(Detector):
             return None
         order = np.lexsort((np.abs(refined[ok, 1] - y), -refined[ok, 2]))
         return refined[ok[order[0]]]
+
+
+def alternative_pairs(left: np.ndarray, right: np.ndarray, tip_left: Any, tip_right: Any, *, tolerance: float, apart_px: float,
+                      limit: int, min_product: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to ``limit`` tip pairs (left (x, y), right (x, y)) other than the chosen one: a candidate of
+    each view (``left``, ``right``: (N, 3) x, y, probability) on rectified rows at most
+    ``tolerance`` apart with a positive disparity, by the product of their probabilities (at least
+    ``min_product``), each pair farther than ``apart_px`` from the chosen pair (``tip_left``,
+    ``tip_right``) and from every pair before it in at least one view."""
+    left = np.asarray(left, np.float64).reshape(-1, 3)
+    right = np.asarray(right, np.float64).reshape(-1, 3)
+    if limit <= 0 or len(left) == 0 or len(right) == 0:
+        return []
+    product = left[:, None, 2] * right[None, :, 2]
+    ok = (np.abs(left[:, None, 1] - right[None, :, 1]) <= tolerance) & (left[:, None, 0] - right[None, :, 0] > 0) & (product >= min_product)
+    taken: list[tuple[np.ndarray, np.ndarray]] = [(np.asarray(tip_left, np.float64)[:2], np.asarray(tip_right, np.float64)[:2])]
+    for flat in np.argsort(-np.where(ok, product, -1.0), axis=None, kind="stable"):
+        i, j = np.unravel_index(int(flat), product.shape)
+        if not ok[i, j] or len(taken) > limit:
+            break
+        pair = (left[i, :2], right[j, :2])
+        if any(np.hypot(*(pair[0] - a)) <= apart_px and np.hypot(*(pair[1] - b)) <= apart_px for a, b in taken):
+            continue  # the same pair as one taken
+        taken.append(pair)
+    return taken[1:]
 
 
 def load_session(path: str | os.PathLike, threads: int = 1) -> tuple[Any, int, dict[str, str]]:

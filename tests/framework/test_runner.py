@@ -88,3 +88,69 @@ def test_a_filter_that_reconciles_the_views_ends_a_stretch(fake_plugins, fake_pi
     runner = Runner(prepare_pipeline(fake_pipeline))
     monkeypatch.setattr(type(runner.plugins["enhance"]), "reconciles", property(lambda self: True))
     assert runner._segments() == [["detect"], ["enhance"], ["arrival", "trace"], ["match"]]
+
+
+# ------------------------------------------------------------------ the detector's other tip pairs
+def _offering(runner, below_mm, alternatives=((110.0, 150.0), (90.0, 150.0))):
+    """The detector offers one other pair; the tracer gives a 10 px thread from the chosen tips
+    (row 120) and the usual 60 px one elsewhere; returns the list of tips traced from."""
+    detector, tracer = runner.plugins["detect"], runner.plugins["trace"]
+    reconcile, trace = detector.reconcile, tracer.run
+    traced = []
+
+    def offer(outputs, ctx):
+        out = reconcile(outputs, ctx)
+        for view, tip in zip(("left", "right"), alternatives):
+            out[view] = {**out[view], "alternatives": np.array([tip]), "alternatives_below_mm": below_mm}
+        return out
+
+    def short_from_the_first_tips(inputs, ctx):
+        traced.append((ctx.view, tuple(np.asarray(inputs["tip"]).round(3))))
+        out = trace(inputs, ctx)
+        if abs(inputs["tip"][1] - 120.0) < 1e-6:
+            out = {**out, "centerline": out["centerline"][:6], "end": out["centerline"][5].copy()}
+        return out
+
+    detector.reconcile, tracer.run = offer, short_from_the_first_tips
+    return traced
+
+
+def test_a_short_thread_is_traced_again_from_the_detectors_other_pair_and_the_longest_kept(runner):
+    traced = _offering(runner, below_mm=100.0)
+    out = runner.run(*pair(), ideal_calibration())
+    assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)  # the other pair's 60 px thread
+    assert np.allclose(out.outputs[("detect", "left")]["tip"], (110.0, 150.0)) and out.outputs[("detect", "left")]["alternative"] == 0
+    assert len(traced) == 4 and "alternatives" in out.timings
+    # what result.json reports follows: the tips are the pair traced from
+    tip = out.rectification.to_rect(np.array([out.result["left"]["tip_px"]]), "left")[0]
+    assert np.allclose(tip, (110.0, 150.0), atol=1e-3)
+
+
+def test_a_thread_long_enough_is_kept_without_trying_others(runner):
+    traced = _offering(runner, below_mm=20.0)  # the chosen pair's 10 px thread is 30 mm
+    out = runner.run(*pair(), ideal_calibration())
+    assert out.result["length_mm"] == pytest.approx(30.0, rel=5e-3) and len(traced) == 2
+    assert "alternatives" not in out.timings and "alternative" not in out.outputs[("detect", "left")]
+
+
+def test_a_failed_run_tries_the_other_pair_and_fails_as_before_when_that_fails_too(runner):
+    tracer = runner.plugins["trace"]
+    _offering(runner, below_mm=0.0)  # only on failure
+    shortened = tracer.run
+
+    def fail_on_row_120(inputs, ctx):
+        if abs(inputs["tip"][1] - 120.0) < 1e-6:
+            raise ReconstructionError("no thread here")
+        return shortened(inputs, ctx)
+
+    tracer.run = fail_on_row_120
+    out = runner.run(*pair(), ideal_calibration())
+    assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)
+
+    def fail_always(inputs, ctx):
+        raise ReconstructionError("no thread anywhere" if abs(inputs["tip"][1] - 120.0) > 1e-6 else "no thread here")
+
+    tracer.run = fail_always
+    with pytest.raises(ReconstructionError, match="no thread here") as failure:  # the chosen pair's failure
+        runner.run(*pair(), ideal_calibration())
+    assert failure.value.detected_tips_px is not None

@@ -465,3 +465,19 @@ def test_without_fallback_a_view_left_without_candidates_is_a_reconstruction_err
     with pytest.raises(ReconstructionError, match=r"detect\[right\].*stereo weighing"):
         detector.reconcile(outputs, StageContext(stage="detect", view=None, rng=np.random.default_rng(0)))
     assert detector._seen == {}
+
+
+def test_alternative_pairs_are_other_pairs_on_one_row_best_first():
+    from suturekit.plugins.detectors.lstm import alternative_pairs
+
+    left = np.array([[500.0, 100.0, 0.9], [700.0, 300.0, 0.8], [640.0, 200.0, 0.5], [505.0, 101.0, 0.85]])
+    right = np.array([[300.0, 100.5, 0.9], [450.0, 301.0, 0.6], [660.0, 200.0, 0.9], [420.0, 199.0, 0.1]])
+    pairs = alternative_pairs(left, right, (500.0, 100.0), (300.0, 100.5), tolerance=4.0, apart_px=16.0, limit=5, min_product=0.01)
+    got = [(tuple(a), tuple(b)) for a, b in pairs]
+    # (700, 300)+(450, 301): 0.48; (640, 200)+(660, 200) has a negative disparity; (640, 200)+(420, 199): 0.05;
+    # (505, 101)+(300, 100.5) is the chosen pair again
+    assert got == [((700.0, 300.0), (450.0, 301.0)), ((640.0, 200.0), (420.0, 199.0))]
+    assert len(alternative_pairs(left, right, (500.0, 100.0), (300.0, 100.5), tolerance=4.0, apart_px=16.0, limit=1, min_product=0.01)) == 1
+    strict = alternative_pairs(left, right, (500.0, 100.0), (300.0, 100.5), tolerance=4.0, apart_px=16.0, limit=5, min_product=0.1)
+    assert [(tuple(a), tuple(b)) for a, b in strict] == got[:1]
+    assert alternative_pairs(left, right[:0], (500.0, 100.0), (300.0, 100.5), tolerance=4.0, apart_px=16.0, limit=5, min_product=0.0) == []
