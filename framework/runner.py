@@ -189,6 +189,11 @@ class Runner:
             self._log_outputs(recording, name, outputs)
         matched = outputs[(self.pipeline.stage_of_kind("matcher").name, None)]
         recording.log_world(points_mm, _keypoints_3d(matched, rect))
+        import rerun as rr
+
+        k = outputs[(detector, "left")].get("alternative")
+        tips = ", ".join(f"{v} {np.round(np.asarray(outputs[(detector, v)]['tip'], np.float64), 1).tolist()}" for v in VIEWS)
+        recording.log(f"{detector}/alternative", rr.TextLog(f"traced again from the detector's alternative pair {k} ({tips}, rectified px): the longest thread"))
 
     def _run_stages(
         self, outputs: dict, images: dict[str, np.ndarray], rect: Any, recording: RunRecording, timings: dict[str, float],

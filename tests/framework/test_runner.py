@@ -154,3 +154,16 @@ def test_a_failed_run_tries_the_other_pair_and_fails_as_before_when_that_fails_t
     with pytest.raises(ReconstructionError, match="no thread here") as failure:  # the chosen pair's failure
         runner.run(*pair(), ideal_calibration())
     assert failure.value.detected_tips_px is not None
+
+
+def test_a_recorded_run_notes_the_alternative_it_took(runner, tmp_path):
+    from rerun.chunk import RrdReader
+    from suturekit.framework.recording import RunRecording
+
+    _offering(runner, below_mm=100.0)
+    recording = RunRecording(tmp_path / "run.rrd", recording_id="alternatives")
+    out = runner.run(*pair(), ideal_calibration(), recording=recording)
+    recording.close()
+    paths = {chunk.entity_path for chunk in RrdReader(tmp_path / "run.rrd").stream()}
+    assert "/detect/alternative" in paths and "/left/trace/centerline" in paths
+    assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)
