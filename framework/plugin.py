@@ -265,10 +265,13 @@ class Filter(Plugin):
             else:
                 valid = None
         colours = None
+        seen = self.__dict__.setdefault("_seen", {})
         if p.grey == "contrast" and p.stereo_colour and tip is not None and view is not None:  # type: ignore[attr-defined]
             # kept for `reconcile`, which may filter this view again with the other's colour
             colours = tip_colours(image, tip)
-            self.__dict__.setdefault("_seen", {})[view] = (image, tip, valid, box, colours)
+            seen[view] = (image, tip, valid, box, colours)
+        elif view is not None:
+            seen.pop(view, None)  # nothing of an earlier pair's
         return self._filter(image, tip, valid, box, ctx.log if ctx is not None else (lambda name, value: None), colours=colours)
 
     @property
