@@ -155,7 +155,7 @@ class RefinerConfig:
     channels: int = 3
     scales: int = 2  # 2: a two-scale refiner (also the image shrunk by context_scale, `refiner.shrink`); 1: one scale
     context_scale: float = CONTEXT_SCALE
-    line_ends: bool = False  # the ends of each view's longest lines (`ridge_end_points`) among the proposals too
+    line_ends: bool = False  # the ends of each view's longest lines (`ridge_end_points`) learnt from too, a kind of their own
     max_line_ends: int | None = 12  # with line_ends: at most this many per image, drawn at random (~49 per view; each a stored context)
 
     def to_dict(self) -> dict[str, Any]:
