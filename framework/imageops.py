@@ -264,16 +264,13 @@ def tip_colours(image: np.ndarray, tip: np.ndarray | None) -> TipColours | None:
 def _contrast_gray(image: np.ndarray, tip: np.ndarray | None, thread: np.ndarray | None = None,
                    colours: TipColours | None = None) -> tuple[np.ndarray, str, float | None]:
     found = colours if colours is not None else tip_colours(image, tip)
-    if found is None:
+    if found is not None:
+        thread = found.thread if thread is None else np.asarray(thread, np.float64)
+    if found is None or np.abs(thread - found.background).sum() < 1e-4:  # no colour to use (or the background's own)
         gray = to_gray(image)
-        window = _tip_window(gray, tip) if tip is not None else None
-        return gray, auto_polarity(gray, tip if window is not None else None), None
+        return gray, auto_polarity(gray, tip), None  # (a tip off the image: auto_polarity reads the whole image)
     colour = found.colour
-    thread = found.thread if thread is None else np.asarray(thread, np.float64)
     direction = (thread - found.background).astype(np.float64)
-    if np.abs(direction).sum() < 1e-4:  # the colour given is the background's own
-        gray = to_gray(image)
-        return gray, auto_polarity(gray, tip), None
     height, width = colour.shape[:2]
     weights = direction / np.abs(direction).sum()
     offset = -np.minimum(weights, 0.0).sum()

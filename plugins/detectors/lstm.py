@@ -363,7 +363,7 @@ class LSTMDetector(Detector):
             picture = as_float if self.refiner.channels == self.channels else image_to_float(image, self.refiner.channels)
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate
-            cand = suppress_nearby(cand, p.nms_radius_px * size[0] / INPUT_SIZE[0])
+            cand = suppress_nearby(cand, self.nms_px(size[0]))
             cand[:, :2] += (x0, y0)
             if ctx is not None and ctx.view in ("left", "right"):
                 # for `reconcile`: the picture (the stereo search) and every refined candidate
@@ -447,7 +447,7 @@ class LSTMDetector(Detector):
         """``outputs`` with each view's ``alternatives`` (K, 2) and ``alternatives_below_mm``: row k of
         the two views is the k-th other tip pair to trace from (`alternative_pairs`), for the runner
         (`Runner.run`), when the chosen pair's run fails or gives a short thread."""
-        radius = self.params.nms_radius_px * max(self._seen[v][0].shape[1] for v in ("left", "right")) / INPUT_SIZE[0]
+        radius = self.nms_px(max(self._seen[v][0].shape[1] for v in ("left", "right")))
         pairs = alternative_pairs(refined["left"], refined["right"], outputs["left"]["tip"], outputs["right"]["tip"],
                                   tolerance=self.params.stereo_row_tolerance_px, apart_px=radius,
                                   limit=self.params.alternatives, min_product=self.params.alternatives_min)
@@ -456,6 +456,10 @@ class LSTMDetector(Detector):
             out[view] = {**outputs[view], "alternatives": np.array([pair[k] for pair in pairs], np.float64).reshape(-1, 2),
                          "alternatives_below_mm": float(self.params.alternatives_below_mm)}
         return out
+
+    def nms_px(self, width: int) -> float:
+        """``nms_radius_px`` (given at 640x480) in the pixels of a picture ``width`` wide."""
+        return self.params.nms_radius_px * width / INPUT_SIZE[0]
 
     def rows_disagree(self, outputs: dict[str, dict[str, Any]]) -> bool:
         """Whether the two tips lie on rectified rows farther apart than ``stereo_row_tolerance_px``."""
@@ -502,7 +506,7 @@ class LSTMDetector(Detector):
         found = self.refiner.refine(picture, np.column_stack([ends, np.full(len(ends), self.params.ridge_prior)]),
                                     prior_weight=self.params.proposal_weight)
         found[:, :2] += (x0, y0)
-        return merge_candidates(refined, found, self.params.nms_radius_px * picture.shape[1] / INPUT_SIZE[0])
+        return merge_candidates(refined, found, self.nms_px(picture.shape[1]))
 
     def _choose_both(self, outputs: dict[str, dict[str, Any]], refined: dict[str, np.ndarray], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """Each view's candidates chosen (`choose`) from its refined ones weighed by the other
