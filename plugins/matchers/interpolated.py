@@ -39,7 +39,10 @@ robust where plain row matching fails:
    thread, where it moves the depth least. A stretch along the rows between measured points is
    interpolated anew from the measured disparities (`refill_gaps`, ``photometric_refill``): the
    row matches' interpolation across it swings with end slopes that both views' tracing errors
-   throw off.
+   throw off. With ``photometric_rows`` such a stretch is then measured too, with longer patches
+   bent with the thread (`photometric.refine_along_rows`): its gentle bends and its grain line
+   up at one shift, which catches a thread that arches off the tissue along the rows (a bump of
+   several px in disparity that an interpolation from the stretch's ends cannot know of).
 
 Matched right points are returned on the same row as their left points, so eq. 23 applies
 directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
@@ -57,7 +60,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
 
-from .photometric import refine_disparity
+from .photometric import refine_along_rows, refine_disparity
 from .polyline import (
     arc_length,
     clean_polyline,
@@ -452,6 +455,11 @@ class InterpolatedParams(Params):
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
     photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
+    photometric_rows: bool = Field(False, description="with photometric: then measure across each such stretch along the rows with longer patches bent with the thread, which see its gentle bends (`photometric.refine_along_rows`)")
+    photometric_rows_along_px: float = Field(10.0, gt=0, le=50, description="with photometric_rows: the bent patch reaches this far (px) either way along the thread")
+    photometric_rows_iterations: int = Field(3, ge=1, le=10, description="with photometric_rows: searches, each from the last one's disparity")
+    photometric_rows_search_px: float = Field(6.0, gt=0, le=50, description="with photometric_rows: each search reaches this far (px) either way")
+    photometric_rows_min_contrast: float = Field(15.0, gt=1, description="with photometric_rows: a shift counts only where the worst shift's difference is at least this many times the best's (a patch with something to line up)")
 
 
 class Interpolated(Matcher):
@@ -494,6 +502,14 @@ class Interpolated(Matcher):
             )
             if p.photometric_refill:
                 disparity = refill_gaps(result.left, disparity, measured, 3.0 * p.slope_window_px, p.max_disparity_slope)
+            if p.photometric_rows:
+                disparity, looked = refine_along_rows(
+                    images["left"], images["right"], result.left, disparity, measured,
+                    along_px=p.photometric_rows_along_px, across_px=p.photometric_across_px,
+                    min_contrast=p.photometric_rows_min_contrast, search_px=p.photometric_rows_search_px,
+                    iterations=p.photometric_rows_iterations,
+                )
+                ctx.log("photometric_rows", result.left[looked])
             right = np.column_stack([result.left[:, 0] - disparity, result.left[:, 1]])
             ctx.log("photometric", result.left[measured])
         return {"left": result.left, "right": right}

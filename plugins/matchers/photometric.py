@@ -18,7 +18,13 @@ a row shift slides the patch along the thread and changes little (the aperture p
 and where the minimum lies at the edge of the search or is not a strict minimum, the correction
 is interpolated along the thread from its neighbours.
 
-`refine_disparity` is the pure function; the interpolated matcher uses it with ``photometric``.
+`refine_along_rows` then measures across the stretches along the rows that this left out: a
+patch that follows the thread for 10 px either way, bent with it, sees the thread's gentle bends
+and the grain along it, which a row shift does not slide along the thread; only where the
+difference between the best and the worst shift is large (``min_contrast``) does a shift count.
+
+`refine_disparity` and `refine_along_rows` are the pure functions; the interpolated matcher uses
+them with ``photometric`` and ``photometric_rows``.
 """
 from __future__ import annotations
 
@@ -128,3 +134,139 @@ def refine_disparity(
         return all_given.copy(), measured_all
     correction = np.interp(arc, arc[at][measured], (measured_disparity - given)[measured])
     return all_given + correction, measured_all
+
+
+def _gaps(arc: np.ndarray, measured: np.ndarray, min_gap_px: float) -> list[tuple[int, int]]:
+    """(a, b) index pairs of consecutive measured points more than ``min_gap_px`` of arc apart."""
+    known = np.flatnonzero(measured)
+    return [(int(a), int(b)) for a, b in zip(known[:-1], known[1:]) if arc[b] - arc[a] > min_gap_px]
+
+
+def refine_along_rows(
+    left_image: np.ndarray,
+    right_image: np.ndarray,
+    left_points: np.ndarray,
+    disparity: np.ndarray,
+    measured: np.ndarray,
+    *,
+    along_px: float = 10.0,
+    across_px: float = 4.0,
+    search_px: float = 6.0,
+    step_px: float = 1.0,
+    spacing_px: float = 2.0,
+    smooth_px: float = 4.0,
+    iterations: int = 3,
+    min_gap_px: float = 6.0,
+    min_contrast: float = 15.0,
+    noise: float = 1.0 / 255.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The disparity across the stretches along the rows that `refine_disparity` could not
+    measure (between ``measured`` points), from the images, with patches long enough to see the
+    thread bend.
+
+    A short patch along a stretch that runs along the rows slides along the thread when shifted
+    (the aperture problem), but the thread is never quite straight: a patch that follows the
+    left centreline for ``along_px`` either way (bent with it) sees its gentle bends, and the
+    right image shifted along the row matches it best where its bends line up. Such a long patch
+    spans a changing disparity, so the disparity along it is taken from the current estimate and
+    only a common shift is searched (within ``search_px``); the shifts found every
+    ``spacing_px``, smoothed along the arc (a Gaussian of ``smooth_px``) and tied to nothing at
+    the measured points on either side, are added, and the search is repeated ``iterations``
+    times, each starting from the last (a long patch finds part of a bump's height at a time).
+    Where the minimum lies at the edge of the search or is not a strict minimum nothing is
+    added there. Returns (disparity, looked): ``looked`` marks the points in such stretches."""
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    out = np.asarray(disparity, dtype=np.float64).reshape(-1).copy()
+    measured = np.asarray(measured, dtype=bool).reshape(-1)
+    looked = np.zeros(len(points), dtype=bool)
+    if len(points) < 3 or measured.sum() < 2:
+        return out, looked
+    arc = arc_length(points)
+    gaps = _gaps(arc, measured, min_gap_px)
+    if not gaps:
+        return out, looked
+    for a, b in gaps:
+        looked[a + 1:b] = True
+    # the sample points: every ``spacing_px`` of arc inside each stretch
+    centres = np.concatenate([arc[a] + np.arange(spacing_px, arc[b] - arc[a] - 1e-9, spacing_px) for a, b in gaps])
+    if len(centres) == 0:
+        return out, looked
+    along = np.arange(-along_px, along_px + 1e-9, 1.0)
+    across = np.arange(-across_px, across_px + 1e-9, 1.0)
+    s = centres[:, None] + along[None, :]  # (N, A) arc positions of each patch's spine
+    s = np.clip(s, arc[0], arc[-1])
+    spine = np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=-1)
+    ahead = np.stack([np.interp(s + 2.0, arc, points[:, 0]), np.interp(s + 2.0, arc, points[:, 1])], axis=-1)
+    behind = np.stack([np.interp(s - 2.0, arc, points[:, 0]), np.interp(s - 2.0, arc, points[:, 1])], axis=-1)
+    tangent = ahead - behind
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-9)
+    normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
+    patch = (spine[:, :, None, :] + across[None, None, :, None] * normal[:, :, None, :]).reshape(len(centres), -1, 2)
+    shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
+    x0 = int(max(np.floor(patch[..., 0].min() - out.max() - search_px) - 3, 0))
+    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
+    x1 = int(np.ceil(patch[..., 0].max() - min(out.min(), 0.0) + search_px) + 4)
+    y1 = int(np.ceil(patch[..., 1].max()) + 4)
+    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
+    local = patch.astype(np.float32)
+    local[..., 0] -= np.float32(x0)
+    local[..., 1] -= np.float32(y0)
+    size = local.shape[1]
+    reference = sample_cubic(left_crop, local).reshape(len(centres), size, -1)  # (N, P, C)
+    reference -= reference.mean(axis=1, keepdims=True)
+    energy = np.einsum("npc,npc->n", reference, reference)
+    rows = np.arange(len(centres))
+    # two patches that differ by noise of ``noise`` per sample differ by about this much: a
+    # best match below it is no better than one at it (noiseless pictures of a straight thread
+    # match "perfectly" anywhere along it)
+    floor = 2.0 * reference[0].size * noise**2
+    inside = np.zeros(len(points), dtype=bool)
+    which = np.full(len(points), -1)
+    for k, (a, b) in enumerate(gaps):
+        inside[a + 1:b] = True
+        which[a + 1:b] = k
+    for _ in range(iterations):
+        along_disparity = np.interp(s, arc, out)  # (N, A): the current estimate along each patch
+        offsets = np.repeat(along_disparity[:, :, None], len(across), axis=2).reshape(len(centres), -1)
+        moved = np.repeat(local[:, None], len(shifts), axis=1)
+        moved[..., 0] -= (offsets[:, None, :] + shifts[None, :, None]).astype(np.float32)
+        candidate = sample_cubic(right_crop, moved).reshape(len(centres), len(shifts), size, -1)  # (N, K, P, C)
+        # the zero-mean squared difference, sum (c - mean c - r)^2 over the patch and channels,
+        # as sum c^2 - (sum c)^2 / P - 2 sum c r + sum r^2 (r has zero mean): no temporaries
+        # of the samples' size
+        cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
+        cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
+        cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
+        cost += energy[:, None]
+        best = np.argmin(cost, axis=1)
+        i = np.clip(best, 1, len(shifts) - 2)
+        c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
+        curvature = c0 - 2 * c1 + c2
+        offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+        found = shifts[i] + offset * step_px
+        ok = (best > 0) & (best < len(shifts) - 1) & (curvature > 0)
+        distinct = cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor)
+        ok &= distinct
+        # the shifts along the arc, nothing at the measured points on either side of each stretch
+        knots_s = np.concatenate([centres[ok], [arc[a] for a, _ in gaps], [arc[b] for _, b in gaps]])
+        knots_v = np.concatenate([found[ok], np.zeros(2 * len(gaps))])
+        order = np.argsort(knots_s)
+        correction = np.interp(arc, knots_s[order], knots_v[order])
+        if smooth_px > 0:
+            correction = _smooth_within(arc, correction, inside, which, smooth_px)
+        out[inside] += correction[inside]
+    return out, looked
+
+
+def _smooth_within(arc: np.ndarray, values: np.ndarray, inside: np.ndarray, which: np.ndarray, sigma_px: float) -> np.ndarray:
+    """``values`` Gaussian-smoothed along the arc (``sigma_px``) within each stretch (``which``)."""
+    out = values.copy()
+    for k in np.unique(which[inside]):
+        here = np.flatnonzero(which == k)
+        lo, hi = here[0] - 1, here[-1] + 1  # the measured points on either side (zero there)
+        span = np.arange(lo, hi + 1)
+        d = arc[span][:, None] - arc[span][None, :]
+        w = np.exp(-0.5 * (d / sigma_px) ** 2)
+        out[span[1:-1]] = (w @ values[span])[1:-1] / w.sum(axis=1)[1:-1]
+    return out
+

@@ -141,3 +141,110 @@ def test_mean_over_patch_is_numpys_mean_bit_for_bit(shape):
     got = _mean_over_patch(values)
     assert got.dtype == np.float32 and got.shape == expected.shape
     np.testing.assert_array_equal(got, expected)
+
+
+# --------------------------------------------------------------------------- along the rows
+def bent_thread_x() -> np.ndarray:
+    return np.arange(20.0, 300.0, 0.25)
+
+
+def bent_thread_y(x: np.ndarray, bend: float) -> np.ndarray:
+    """A thread that comes down to row 120, runs along the rows from x 70 to 250 (|dy/dx| <=
+    0.22 * bend / 4) with gentle bends, and goes down again."""
+    steep = 0.02 * (np.maximum(70.0 - x, 0.0) ** 2 + np.maximum(x - 250.0, 0.0) ** 2)
+    return 120.0 + bend * np.sin((x - 40.0) / 18.0) + steep
+
+
+def bump(x: np.ndarray) -> np.ndarray:
+    """Its disparity: 30 px, and 5 px more where it arches towards the cameras in the middle."""
+    return 30.0 + 5.0 * np.exp(-(((x - 160.0) / 30.0) ** 2))
+
+
+def render_along_rows(view: str, bend: float, grain: bool = True) -> np.ndarray:
+    """The thread (a Gaussian profile, σ 1.3 px) with the grain of a braided suture along it (its
+    darkness varies along the thread: smoothed noise, the same in both views) on the textured
+    surface it lies on, 1 px farther; without ``grain`` a plain thread on a plain surface."""
+    from scipy.ndimage import gaussian_filter1d
+    from scipy.spatial import cKDTree
+
+    x = bent_thread_x()
+    noise = gaussian_filter1d(np.random.default_rng(5).normal(size=len(x)), 4.0)  # 1 px of x is 4 samples
+    darkness = 1.0 + 0.5 * noise / np.abs(noise).max() if grain else np.ones(len(x))
+    centre = np.column_stack([x - (bump(x) if view == "right" else 0.0), bent_thread_y(x, bend)])
+    yy, xx = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
+    distance, nearest = cKDTree(centre).query(np.column_stack([xx.ravel(), yy.ravel()]))
+    image = background(xx + (29.0 if view == "right" else 0.0), yy) if grain else np.full(xx.shape, 0.6)
+    image -= 0.35 * darkness[nearest].reshape(xx.shape) * np.exp(-0.5 * (distance.reshape(xx.shape) / 1.3) ** 2)
+    return (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+
+
+def along_rows_case(bend: float, grain: bool = True):
+    """The left centreline from x 40 to 280, measured only outside 70 < x < 250, the disparity
+    between given as the straight line that an interpolation across the stretch draws."""
+    from suturekit.plugins.matchers.photometric import refine_along_rows  # noqa: F401
+
+    x = np.arange(40.0, 280.0, 1.0)
+    points = np.column_stack([x, bent_thread_y(x, bend)])
+    truth = bump(x)
+    measured = ((x < 70) | (x > 250)) & (x % 2 == 0)
+    given = truth.copy()
+    inside = (x >= 70) & (x <= 250)
+    given[inside] = np.interp(x[inside], [70.0, 250.0], [bump(np.array([70.0]))[0], bump(np.array([250.0]))[0]])
+    return (render_along_rows("left", bend, grain), render_along_rows("right", bend, grain)), points, truth, given, measured
+
+
+def test_a_bump_along_the_rows_is_measured_with_patches_bent_with_the_thread():
+    from suturekit.plugins.matchers.photometric import refine_along_rows
+
+    images, points, truth, given, measured = along_rows_case(bend=4.0)
+    _, short_patches = refine_disparity(*images, points, given)
+    inside = (points[:, 0] > 100) & (points[:, 0] < 220)
+    assert not short_patches[inside].any()  # too flat for the short patches (|dy/ds| < 0.3)
+    refined, looked = refine_along_rows(*images, points, given, measured)
+    assert looked[inside].all() and not looked[measured].any()
+    assert np.abs(given - truth)[inside].max() > 4.5
+    assert np.abs(refined - truth)[inside].max() < 2.0
+    assert np.abs(refined - truth)[inside].mean() < 0.7
+    np.testing.assert_array_equal(refined[measured], given[measured])
+
+
+def test_a_straight_stretch_along_the_rows_is_left_as_given():
+    # a plain straight thread along a row on a plain surface: a shift only slides it along
+    # itself, there is nothing to measure
+    from suturekit.plugins.matchers.photometric import refine_along_rows
+
+    images, points, truth, given, measured = along_rows_case(bend=0.0, grain=False)
+    refined, looked = refine_along_rows(*images, points, given, measured)
+    assert looked.sum() > 100
+    # only the patches that reach the bends at the stretch's ends find anything (within a few
+    # tenths of a pixel of the truth there); the 5 px bump in the middle stays unseen, nothing is invented
+    assert np.abs(refined - given).max() < 0.75
+
+
+def test_along_the_rows_without_a_stretch_changes_nothing():
+    from suturekit.plugins.matchers.photometric import refine_along_rows
+
+    images, points, truth, given, _ = along_rows_case(bend=4.0)
+    every = np.ones(len(points), dtype=bool)
+    refined, looked = refine_along_rows(*images, points, given, every)
+    assert not looked.any()
+    np.testing.assert_array_equal(refined, given)
+
+
+def test_the_interpolated_matcher_measures_along_the_rows_with_photometric_rows():
+    from scipy.ndimage import gaussian_filter1d
+
+    images, points, truth, _, _ = along_rows_case(bend=4.0)
+    # the right trace's rows wander by a few tenths of a pixel (tracing error), which throws
+    # grazing row crossings far along the rows
+    wander = gaussian_filter1d(np.random.default_rng(1).normal(size=len(points)), 6.0)
+    right_trace = np.column_stack([points[:, 0] - truth, points[:, 1] + 0.3 * wander / np.abs(wander).max()])
+    inputs = {"centerline": {"left": points, "right": right_trace}, "image": {"left": images[0], "right": images[1]}}
+    ctx = StageContext(stage="match", view=None, rng=np.random.default_rng(0))
+    errors = {}
+    for rows in (False, True):
+        out = Interpolated(Interpolated.Params(photometric=True, photometric_rows=rows)).run(inputs, ctx)
+        disparity = out["left"][:, 0] - out["right"][:, 0]
+        errors[rows] = np.abs(disparity - bump(out["left"][:, 0])).max()
+    assert errors[False] > 4.0
+    assert errors[True] < 2.0
