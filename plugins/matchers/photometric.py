@@ -136,10 +136,11 @@ def refine_disparity(
     return all_given + correction, measured_all
 
 
-def _gaps(arc: np.ndarray, measured: np.ndarray, min_gap_px: float) -> list[tuple[int, int]]:
-    """(a, b) index pairs of consecutive measured points more than ``min_gap_px`` of arc apart."""
+def _stretches(arc: np.ndarray, measured: np.ndarray, min_gap_px: float) -> list[tuple[int, int]]:
+    """The unmeasured stretches between two measured points more than ``min_gap_px`` of arc
+    apart, as the indices of their first and last points."""
     known = np.flatnonzero(measured)
-    return [(int(a), int(b)) for a, b in zip(known[:-1], known[1:]) if arc[b] - arc[a] > min_gap_px]
+    return [(int(a) + 1, int(b) - 1) for a, b in zip(known[:-1], known[1:]) if arc[b] - arc[a] > min_gap_px and b - a > 1]
 
 
 def refine_along_rows(
@@ -173,8 +174,11 @@ def refine_along_rows(
     ``spacing_px``, smoothed along the arc (a Gaussian of ``smooth_px``) and tied to nothing at
     the measured points on either side, are added, and the search is repeated ``iterations``
     times, each starting from the last (a long patch finds part of a bump's height at a time).
-    Where the minimum lies at the edge of the search or is not a strict minimum nothing is
-    added there. Returns (disparity, looked): ``looked`` marks the points in such stretches."""
+    A shift counts only where the patch has something to line up: the worst shift's difference
+    at least ``min_contrast`` times the best one's (and the best one's taken as at least what
+    ``noise`` per sample gives), and the minimum strict and inside the search. Returns
+    (disparity, looked): ``looked`` marks the points in such stretches (more than ``min_gap_px``
+    of arc between measured points); nothing else changes."""
     points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     out = np.asarray(disparity, dtype=np.float64).reshape(-1).copy()
     measured = np.asarray(measured, dtype=bool).reshape(-1)
@@ -182,13 +186,14 @@ def refine_along_rows(
     if len(points) < 3 or measured.sum() < 2:
         return out, looked
     arc = arc_length(points)
-    gaps = _gaps(arc, measured, min_gap_px)
-    if not gaps:
+    stretches = _stretches(arc, measured, min_gap_px)
+    if not stretches:
         return out, looked
-    for a, b in gaps:
-        looked[a + 1:b] = True
-    # the sample points: every ``spacing_px`` of arc inside each stretch
-    centres = np.concatenate([arc[a] + np.arange(spacing_px, arc[b] - arc[a] - 1e-9, spacing_px) for a, b in gaps])
+    for lo, hi in stretches:
+        looked[lo:hi + 1] = True
+    # the sample points: every ``spacing_px`` of arc between the measured points round each stretch
+    centres = np.concatenate([np.arange(arc[lo - 1] + spacing_px, arc[hi + 1] - 1e-9, spacing_px) for lo, hi in stretches])
+    ties = np.array([arc[lo - 1] for lo, _ in stretches] + [arc[hi + 1] for _, hi in stretches])  # correction 0 there
     if len(centres) == 0:
         return out, looked
     along = np.arange(-along_px, along_px + 1e-9, 1.0)
@@ -203,9 +208,12 @@ def refine_along_rows(
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
     patch = (spine[:, :, None, :] + across[None, None, :, None] * normal[:, :, None, :]).reshape(len(centres), -1, 2)
     shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
-    x0 = int(max(np.floor(patch[..., 0].min() - out.max() - search_px) - 3, 0))
+    # only the images' region round the stretches is converted and sampled: the left patches and
+    # every shifted one in the right image, with a margin for the cubic kernel's reach
+    reach = out.max() + search_px, out.min() - search_px
+    x0 = int(max(np.floor(patch[..., 0].min() - max(reach[0], 0.0)) - 3, 0))
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(patch[..., 0].max() - min(out.min(), 0.0) + search_px) + 4)
+    x1 = int(np.ceil(patch[..., 0].max() - min(reach[1], 0.0)) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
     left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
     local = patch.astype(np.float32)
@@ -220,11 +228,6 @@ def refine_along_rows(
     # best match below it is no better than one at it (noiseless pictures of a straight thread
     # match "perfectly" anywhere along it)
     floor = 2.0 * reference[0].size * noise**2
-    inside = np.zeros(len(points), dtype=bool)
-    which = np.full(len(points), -1)
-    for k, (a, b) in enumerate(gaps):
-        inside[a + 1:b] = True
-        which[a + 1:b] = k
     for _ in range(iterations):
         along_disparity = np.interp(s, arc, out)  # (N, A): the current estimate along each patch
         offsets = np.repeat(along_disparity[:, :, None], len(across), axis=2).reshape(len(centres), -1)
@@ -248,25 +251,23 @@ def refine_along_rows(
         distinct = cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor)
         ok &= distinct
         # the shifts along the arc, nothing at the measured points on either side of each stretch
-        knots_s = np.concatenate([centres[ok], [arc[a] for a, _ in gaps], [arc[b] for _, b in gaps]])
-        knots_v = np.concatenate([found[ok], np.zeros(2 * len(gaps))])
+        knots_s = np.concatenate([centres[ok], ties])
+        knots_v = np.concatenate([found[ok], np.zeros(len(ties))])
         order = np.argsort(knots_s)
         correction = np.interp(arc, knots_s[order], knots_v[order])
         if smooth_px > 0:
-            correction = _smooth_within(arc, correction, inside, which, smooth_px)
-        out[inside] += correction[inside]
+            correction = _smooth_within(arc, correction, stretches, smooth_px)
+        out[looked] += correction[looked]
     return out, looked
 
 
-def _smooth_within(arc: np.ndarray, values: np.ndarray, inside: np.ndarray, which: np.ndarray, sigma_px: float) -> np.ndarray:
-    """``values`` Gaussian-smoothed along the arc (``sigma_px``) within each stretch (``which``)."""
+def _smooth_within(arc: np.ndarray, values: np.ndarray, stretches, sigma_px: float) -> np.ndarray:
+    """``values`` Gaussian-smoothed along the arc (``sigma_px``) within each stretch (see
+    `_stretches`), the measured points on either side included (their value is 0)."""
     out = values.copy()
-    for k in np.unique(which[inside]):
-        here = np.flatnonzero(which == k)
-        lo, hi = here[0] - 1, here[-1] + 1  # the measured points on either side (zero there)
-        span = np.arange(lo, hi + 1)
+    for lo, hi in stretches:
+        span = np.arange(lo - 1, hi + 2)
         d = arc[span][:, None] - arc[span][None, :]
         w = np.exp(-0.5 * (d / sigma_px) ** 2)
-        out[span[1:-1]] = (w @ values[span])[1:-1] / w.sum(axis=1)[1:-1]
+        out[lo:hi + 1] = ((w @ values[span]) / w.sum(axis=1))[1:-1]
     return out
-
