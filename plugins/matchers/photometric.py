@@ -121,19 +121,28 @@ def refine_disparity(
     candidate -= reference[:, None]
     candidate *= candidate
     cost = candidate.reshape(len(points), len(shifts), -1).sum(axis=2)
-    rows = np.arange(len(points))
-    best = np.argmin(cost, axis=1)
-    i = np.clip(best, 1, len(shifts) - 2)
-    c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
-    curvature = c0 - 2 * c1 + c2
-    offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+    _, i, offset, strict = _least_cost(cost)
     measured_disparity = given + shifts[i] + offset * step_px
-    measured = (best > 0) & (best < len(shifts) - 1) & (curvature > 0) & (np.abs(tangent[:, 1]) >= min_slope)
+    measured = strict & (np.abs(tangent[:, 1]) >= min_slope)
     measured_all[at[measured]] = True
     if measured.sum() < 2:
         return all_given.copy(), measured_all
     correction = np.interp(arc, arc[at][measured], (measured_disparity - given)[measured])
     return all_given + correction, measured_all
+
+
+def _least_cost(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each row of ``cost`` (N, K: a cost per shift): the index of its least cost, the index
+    of the middle of the three samples a parabola goes through (kept off the ends), the
+    parabola's minimum as an offset from it in steps (within half a step), and whether the least
+    cost is a strict minimum inside the search."""
+    rows = np.arange(len(cost))
+    best = np.argmin(cost, axis=1)
+    i = np.clip(best, 1, cost.shape[1] - 2)
+    c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
+    curvature = c0 - 2 * c1 + c2
+    offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+    return best, i, offset, (best > 0) & (best < cost.shape[1] - 1) & (curvature > 0)
 
 
 def _stretches(arc: np.ndarray, measured: np.ndarray, min_gap_px: float) -> list[tuple[int, int]]:
@@ -241,15 +250,9 @@ def refine_along_rows(
         cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
         cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
         cost += energy[:, None]
-        best = np.argmin(cost, axis=1)
-        i = np.clip(best, 1, len(shifts) - 2)
-        c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
-        curvature = c0 - 2 * c1 + c2
-        offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+        best, i, offset, strict = _least_cost(cost)
         found = shifts[i] + offset * step_px
-        ok = (best > 0) & (best < len(shifts) - 1) & (curvature > 0)
-        distinct = cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor)
-        ok &= distinct
+        ok = strict & (cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor))
         # the shifts along the arc, nothing at the measured points on either side of each stretch
         knots_s = np.concatenate([centres[ok], ties])
         knots_v = np.concatenate([found[ok], np.zeros(len(ties))])
