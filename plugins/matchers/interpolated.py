@@ -455,7 +455,7 @@ class InterpolatedParams(Params):
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
     photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
-    photometric_rows: bool = Field(False, description="with photometric: then measure across each such stretch along the rows with longer patches bent with the thread, which see its gentle bends (`photometric.refine_along_rows`)")
+    photometric_rows: bool = Field(False, description="with photometric: then measure the stretches along the rows that its patches could not (|dy/ds| below photometric_min_slope) with longer patches bent with the thread, which line up its gentle bends and its grain (`photometric.refine_along_rows`)")
     photometric_rows_along_px: float = Field(10.0, gt=0, le=50, description="with photometric_rows: the bent patch reaches this far (px) either way along the thread")
     photometric_rows_iterations: int = Field(3, ge=1, le=10, description="with photometric_rows: searches, each from the last one's disparity")
     photometric_rows_search_px: float = Field(6.0, gt=0, le=50, description="with photometric_rows: each search reaches this far (px) either way")
