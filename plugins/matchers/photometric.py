@@ -180,8 +180,8 @@ def refine_along_rows(
     right image shifted along the row matches it best where its bends line up. Such a long patch
     spans a changing disparity, so the disparity along it is taken from the current estimate and
     only a common shift is searched (within ``search_px``); the shifts found every
-    ``spacing_px``, smoothed along the arc (a Gaussian of ``smooth_px``) and tied to nothing at
-    the measured points on either side, are added, and the search is repeated ``iterations``
+    ``spacing_px``, smoothed along the arc (a Gaussian of ``smooth_px``) and tied to 0 at the
+    measured points on either side, are added, and the search is repeated ``iterations``
     times, each starting from the last (a long patch finds part of a bump's height at a time).
     A shift counts only where the patch has something to line up: the worst shift's difference
     at least ``min_contrast`` times the best one's (and the best one's taken as at least what
@@ -218,8 +218,9 @@ def refine_along_rows(
     patch = (spine[:, :, None, :] + across[None, None, :, None] * normal[:, :, None, :]).reshape(len(centres), -1, 2)
     shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
     # only the images' region round the stretches is converted and sampled: the left patches and
-    # every shifted one in the right image, with a margin for the cubic kernel's reach
-    reach = out.max() + search_px, out.min() - search_px
+    # every shifted one in the right image (each search moves the disparity by at most
+    # ``search_px``), with a margin for the cubic kernel's reach
+    reach = out.max() + iterations * search_px, out.min() - iterations * search_px
     x0 = int(max(np.floor(patch[..., 0].min() - max(reach[0], 0.0)) - 3, 0))
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
     x1 = int(np.ceil(patch[..., 0].max() - min(reach[1], 0.0)) + 4)
