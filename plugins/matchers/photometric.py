@@ -145,11 +145,20 @@ def _least_cost(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return best, i, offset, (best > 0) & (best < cost.shape[1] - 1) & (curvature > 0)
 
 
-def _stretches(arc: np.ndarray, measured: np.ndarray, min_gap_px: float) -> list[tuple[int, int]]:
+def _stretches(arc: np.ndarray, measured: np.ndarray, min_gap_px: float, min_run_px: float = 0.0) -> list[tuple[int, int]]:
     """The unmeasured stretches between two measured points more than ``min_gap_px`` of arc
-    apart, as the indices of their first and last points."""
+    apart, as the indices of their first and last points. A run of measured points shorter than
+    ``min_run_px`` between two such stretches joins them (its points are looked at again)."""
     known = np.flatnonzero(measured)
-    return [(int(a) + 1, int(b) - 1) for a, b in zip(known[:-1], known[1:]) if arc[b] - arc[a] > min_gap_px and b - a > 1]
+    out: list[tuple[int, int]] = []
+    for a, b in zip(known[:-1], known[1:]):
+        if not (arc[b] - arc[a] > min_gap_px and b - a > 1):
+            continue
+        if out and min_run_px > 0 and arc[a] - arc[out[-1][1] + 1] < min_run_px:
+            out[-1] = (out[-1][0], int(b) - 1)
+        else:
+            out.append((int(a) + 1, int(b) - 1))
+    return out
 
 
 def refine_along_rows(
@@ -169,6 +178,7 @@ def refine_along_rows(
     min_gap_px: float = 6.0,
     min_contrast: float = 15.0,
     noise: float = 1.0 / 255.0,
+    min_run_px: float = 6.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity across the stretches along the rows that `refine_disparity` could not
     measure (between ``measured`` points), from the images, with patches long enough to see the
@@ -195,7 +205,7 @@ def refine_along_rows(
     if len(points) < 3 or measured.sum() < 2:
         return out, looked
     arc = arc_length(points)
-    stretches = _stretches(arc, measured, min_gap_px)
+    stretches = _stretches(arc, measured, min_gap_px, min_run_px)
     if not stretches:
         return out, looked
     for lo, hi in stretches:

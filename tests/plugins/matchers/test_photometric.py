@@ -248,3 +248,20 @@ def test_the_interpolated_matcher_measures_along_the_rows_with_photometric_rows(
         errors[rows] = np.abs(disparity - bump(out["left"][:, 0])).max()
     assert errors[False] > 4.0
     assert errors[True] < 2.0
+
+
+def test_a_lone_measured_point_inside_a_stretch_is_looked_at_again():
+    # one point in the middle "measured" at the interpolation's value (a false minimum that the
+    # short patches found near a wrong start): it does not split the stretch and tie it there
+    from suturekit.plugins.matchers.photometric import refine_along_rows
+
+    images, points, truth, given, measured = along_rows_case(bend=4.0)
+    centre = int(np.argmin(np.abs(points[:, 0] - 160.0)))
+    measured = measured.copy()
+    measured[centre] = True
+    assert abs(given[centre] - truth[centre]) > 4.5
+    tied, _ = refine_along_rows(*images, points, given, measured, min_run_px=0.0)
+    assert abs(tied[centre] - truth[centre]) > 4.5
+    refined, looked = refine_along_rows(*images, points, given, measured)
+    assert looked[centre]
+    assert abs(refined[centre] - truth[centre]) < 2.0
