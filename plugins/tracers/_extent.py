@@ -109,3 +109,81 @@ def thread_extent(
     while fade > 0 and end < last and mass[end + 1] >= fade * float(np.median(mass[max(end + 1 - lag, 0) : end + 1])):
         end += 1
     return end
+
+
+# ------------------------------------------------------------------ appearance along the thread
+# The filter response cannot tell the thread from a faint line carrying on past its end (a crease,
+# a fibre, the puncture's dark halo): Frangi's vesselness saturates, so a line of a third of the
+# thread's contrast answers about as strongly. The image can: the thread's colour against its
+# background stays much the same along it, and past the end it drops to a fraction and stays
+# there.
+
+
+def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step: float = 0.5) -> np.ndarray:
+    """The image's contrast at each polyline point (N, C): its colour on the axis (the mean over
+    |offset| ≤ 0.5 px along the normal) less the local background's (the mean of two bands along
+    the normal, from 2·``halfwidth`` + 2 to 2·``halfwidth`` + 6 px out on either side). A grey
+    image gives one channel."""
+    points = np.asarray(points, dtype=np.float64)
+    image = np.asarray(image, dtype=np.float32)
+    if image.ndim == 2:
+        image = image[..., None]
+    if len(points) == 0:
+        return np.zeros((0, image.shape[2]))
+    normals = unit_normals(smooth_polyline(points, 2.0)) if len(points) > 1 else np.array([[0.0, 1.0]])
+    inner = 2.0 * halfwidth + 2.0
+    offsets = np.arange(-(inner + 4.0), inner + 4.0 + step / 2, step)
+    core = np.abs(offsets) <= 0.5
+    band = np.abs(offsets) >= inner
+    profile = sample_cubic(image, points[:, None, :] + offsets[None, :, None] * normals[:, None, :])
+    profile = profile.reshape(len(points), len(offsets), -1).astype(np.float64)
+    return profile[:, core].mean(axis=1) - profile[:, band].mean(axis=1)
+
+
+def appearance_extent(
+    centerline: np.ndarray,
+    image: np.ndarray,
+    *,
+    halfwidth: float,
+    level: float = 0.6,
+    run_px: int = 6,
+    before_px: int = 20,
+    min_before: float = 0.85,
+    min_consistency: float = 0.85,
+    reference: float = 0.8,
+) -> int | None:
+    """The index of the last centreline point before a final stretch that no longer looks like
+    the thread, or None when the centreline ends on thread.
+
+    The contrast (`contrast_along`) is projected on the thread's own (the median contrast over
+    the first ``reference`` of the points), 1 where it matches. The thread ends before the last
+    run of points below ``level`` when that run reaches the centreline's end, is at least
+    ``run_px`` long, and follows a stretch of ``before_px`` points whose median is at least
+    ``min_before`` (a step down from the thread's contrast, not a thread that fades). A thread
+    whose contrast is not one colour direction along it (fewer than ``min_consistency`` of its
+    reference points within 37° of it: a dark scene, a thread over changing ground) is left
+    alone."""
+    points = np.asarray(centerline, dtype=np.float64)
+    n = len(points)
+    if level <= 0 or n < run_px + before_px:
+        return None
+    contrast = contrast_along(points, image, halfwidth)
+    head = contrast[: max(int(reference * n), 1)]
+    typical = np.median(head, axis=0)
+    norm2 = float(typical @ typical)
+    if norm2 <= 1e-9:
+        return None
+    lengths = np.linalg.norm(head, axis=1) * np.sqrt(norm2)
+    cosine = head @ typical / np.maximum(lengths, 1e-12)
+    if float(np.mean(cosine > 0.8)) < min_consistency:
+        return None
+    match = contrast @ typical / norm2
+    low = match < level
+    start = n
+    while start > 0 and low[start - 1]:
+        start -= 1
+    if n - start < run_px or start < before_px:
+        return None
+    if float(np.median(match[start - before_px : start])) < min_before:
+        return None
+    return start - 1

@@ -13,8 +13,12 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import polyline_length, rim_response, sample_bilinear, twin_spread
+from ._centerline import (
+    polyline_length, resample_polyline, ridge_halfwidth, rim_response, sample_bilinear, smooth_polyline, twin_spread,
+    unit_normals,
+)
 from ._common import Trace, TracerParams, reached_window, valid_region
+from ._extent import appearance_extent
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
@@ -25,7 +29,8 @@ log = logging.getLogger(__name__)
 class PreparedView:
     """One view's tracer inputs cut to the window the front reached (`reached_window`): the
     maps, the tip and the valid pixels in the window's pixels, ``offset`` (x, y) the window's
-    corner in the image, ``params`` as they apply to this view."""
+    corner in the image, ``params`` as they apply to this view, ``image`` the rectified image's
+    window when wired."""
 
     time: np.ndarray
     response: np.ndarray
@@ -34,6 +39,7 @@ class PreparedView:
     valid: np.ndarray | None
     offset: np.ndarray
     params: TracerParams
+    image: np.ndarray | None = None
 
     def trace(self, trace_fn: Callable[..., Trace], end: np.ndarray | None = None, **changes: Any) -> Trace:
         """``trace_fn`` on the window (from ``end``, image pixels, if given; with ``params``
@@ -66,7 +72,7 @@ def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> Prep
         params = params.model_copy(update={"end_inset": params.end_inset_bright})
     return PreparedView(
         time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
-        None if valid is None else valid[window], offset, params,
+        None if valid is None else valid[window], offset, params, None if image is None else np.asarray(image)[window],
     )
 
 
@@ -130,6 +136,54 @@ def check_stereo(
     return decision, traces
 
 
+def cut_at_arc(line: np.ndarray, arc: float) -> np.ndarray:
+    """The polyline (N, 2) up to arc length ``arc`` (px), its last point interpolated."""
+    line = np.asarray(line, dtype=np.float64)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    k = int(np.searchsorted(s, arc, side="right"))
+    if k >= len(line):
+        return line
+    if k == 0:
+        return line[:1]
+    t = (arc - s[k - 1]) / max(s[k] - s[k - 1], 1e-12)
+    if t <= 1e-9:
+        return line[:k]
+    return np.vstack([line[:k], line[k - 1] + t * (line[k] - line[k - 1])])
+
+
+def appearance_cut(
+    prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], params: TracerParams
+) -> dict[str, np.ndarray]:
+    """Both views' centrelines (image pixels) cut where they run on past the thread's end along a
+    line that no longer looks like the thread (`appearance_extent`, at ``appearance_level``), the
+    end ``appearance_inset`` response half-widths before it — only when both views find such a
+    stretch and their cut ends lie within ``appearance_row_px`` rows of each other (one faint
+    stretch in one view is more likely the thread's than a run past its end). Returns the new
+    centrelines by view (empty: keep both)."""
+    if params.appearance_level <= 0 or any(prepared[v].image is None for v in VIEWS):
+        return {}
+    cut: dict[str, np.ndarray] = {}
+    for view in VIEWS:
+        v = prepared[view]
+        line = resample_polyline(np.asarray(centerlines[view], np.float64) - v.offset, 1.0)
+        if len(line) < 3:
+            return {}
+        near = line[:100]
+        halfwidth = ridge_halfwidth(near, unit_normals(smooth_polyline(line, 2.0))[: len(near)], v.response)
+        last = appearance_extent(line, v.image, halfwidth=halfwidth, level=params.appearance_level)
+        if last is None:
+            return {}
+        arc = polyline_length(line[: last + 1]) - params.appearance_inset * halfwidth
+        if arc < params.min_length_px:
+            return {}
+        cut[view] = cut_at_arc(line, arc) + v.offset
+    if abs(cut["left"][-1, 1] - cut["right"][-1, 1]) > params.appearance_row_px:
+        return {}
+    if params.keypoints is not None:
+        return {view: resample_polyline(line, count=params.keypoints) for view, line in cut.items()}
+    return {view: resample_polyline(line, params.spacing_px) for view, line in cut.items()}
+
+
 def trace_outputs(trace: Trace) -> dict[str, Any]:
     """A trace as the tracer kind's outputs."""
     return {"centerline": trace.centerline, "end": trace.end, "turning_point": trace.turning_point, "contour": trace.contour}
@@ -181,4 +235,13 @@ class TracerPlugin(Tracer):
             for view, trace in traces.items():
                 ctx.log("astray_centerline", outputs[view]["centerline"], view=view)  # what was replaced
                 outputs[view] = trace_outputs(trace)
+        shorter = appearance_cut(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, p)
+        if shorter:
+            log.info("stage '%s': both views ran on past the thread's end along a line that does not look like it; "
+                     "cut by %.1f and %.1f px", ctx.stage,
+                     *(polyline_length(outputs[v]["centerline"]) - polyline_length(shorter[v]) for v in VIEWS))
+            outputs = dict(outputs)
+            for view, line in shorter.items():
+                ctx.log("uncut_centerline", outputs[view]["centerline"], view=view)
+                outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
         return outputs

@@ -1,0 +1,124 @@
+"""The appearance cut (`contrast_along`, `appearance_extent`, `appearance_cut`): a path that ran on
+past the thread's end along a faint line, whose filter response is as strong as the thread's, is
+cut where the image's contrast steps down — in both views together, or not at all."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response
+from suturekit.framework.plugin import StageContext
+from suturekit.plugins.tracers._extent import appearance_extent, contrast_along
+from suturekit.plugins.tracers._plugin import cut_at_arc
+
+SHAPE = (60, 160)
+BACKGROUND = np.array([150.0, 110.0, 100.0])
+THREAD = np.array([40.0, 60.0, 90.0])  # darker and bluer than the tissue
+
+
+def line(a, b):
+    return dense_polyline(np.array([a, b], dtype=np.float64), step=1.0)
+
+
+def painted(shape, parts, sigma=1.2):
+    """An RGB image of the background with each (polyline, strength) part painted in the thread's
+    colour, ``strength`` of its full contrast, Gaussian across."""
+    image = np.tile(BACKGROUND, shape + (1,))
+    for curve, strength in parts:
+        weight = strength * ridge_response(shape, curve, sigma)[..., None]
+        image = image + weight * (THREAD - BACKGROUND)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def test_contrast_along_is_the_thread_colour_less_the_background():
+    path = line([20.0, 30.0], [140.0, 30.0])
+    image = painted(SHAPE, [(path, 1.0)])
+    contrast = contrast_along(path, image, halfwidth=1.5)
+    assert contrast.shape == (len(path), 3)
+    middle = contrast[10:-10]  # the core's mean over ±0.5 px of a Gaussian σ 1.2 px: 0.945 of the peak
+    assert np.allclose(middle, 0.945 * (THREAD - BACKGROUND), atol=2.0)
+    grey = contrast_along(path, image[..., 0], halfwidth=1.5)
+    assert grey.shape == (len(path), 1)
+    assert np.allclose(grey[10:-10, 0], 0.945 * (THREAD[0] - BACKGROUND[0]), atol=2.0)
+
+
+def test_appearance_extent_cuts_a_faint_line_past_the_end():
+    thread, faint = line([10.0, 30.0], [100.0, 30.0]), line([100.0, 30.0], [140.0, 30.0])
+    path = line([10.0, 30.0], [140.0, 30.0])
+    image = painted(SHAPE, [(thread, 1.0), (faint, 0.3)])
+    last = appearance_extent(path, image, halfwidth=1.5, level=0.6)
+    assert last is not None and abs(path[last, 0] - 100.0) <= 3.0
+    assert appearance_extent(path, image, halfwidth=1.5, level=0.0) is None  # off
+
+
+def test_appearance_extent_keeps_a_whole_thread_a_short_faint_end_and_a_gradual_fade():
+    path = line([10.0, 30.0], [140.0, 30.0])
+    assert appearance_extent(path, painted(SHAPE, [(path, 1.0)]), halfwidth=1.5) is None
+    # the last 4 px faint: shorter than run_px (6), a thread's own fading end
+    short = painted(SHAPE, [(line([10.0, 30.0], [136.0, 30.0]), 1.0), (line([136.0, 30.0], [140.0, 30.0]), 0.3)])
+    assert appearance_extent(path, short, halfwidth=1.5) is None
+    # a thread that fades out over its last 60 px: no step down from the thread's contrast
+    image = np.tile(BACKGROUND, SHAPE + (1,))
+    for x0 in range(10, 140):
+        strength = float(np.clip((140 - x0) / 60.0, 0.2, 1.0))
+        piece = line([float(x0), 30.0], [float(x0 + 1), 30.0])
+        weight = ridge_response(SHAPE, piece, 1.2)[..., None]
+        image = image * (1 - weight) + weight * (BACKGROUND + strength * (THREAD - BACKGROUND))
+    assert appearance_extent(path, image.astype(np.uint8), halfwidth=1.5) is None
+
+
+def test_cut_at_arc_interpolates_the_last_point():
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    cut = cut_at_arc(square, 14.0)
+    assert np.allclose(cut, [[0.0, 0.0], [10.0, 0.0], [10.0, 4.0]])
+    assert np.array_equal(cut_at_arc(square, 25.0), square)
+    assert np.array_equal(cut_at_arc(square, 0.0), square[:1])
+
+
+def _views(faint_in=("left", "right"), disparity=30.0):
+    """Both views of a diagonal thread that ends at x = 100 (left view) while its line carries on,
+    as faint in the image as ``faint_in`` says (elsewhere as strong as the thread), to x = 130;
+    the filter response is as strong along all of it (it saturates)."""
+    thread = line([30.0, 10.0], [100.0, 45.0])
+    beyond = line([100.0, 45.0], [130.0, 60.0])
+    whole = np.vstack([thread, beyond[1:]])
+    inputs = {}
+    for view, shift in (("left", 0.0), ("right", disparity)):
+        t, b, w = thread - [shift, 0.0], beyond - [shift, 0.0], whole - [shift, 0.0]
+        response = ridge_response((80, 160), dense_polyline(w, 0.1), 1.2)
+        tip = t[0].copy()
+        time = grid_arrival(ridge_cost(response), (int(tip[0]), int(tip[1])))
+        image = painted((80, 160), [(t, 1.0), (b, 0.3 if view in faint_in else 1.0)])
+        inputs[view] = {"time": time, "response": response, "mask": response > 0.2, "tip": tip, "image": image}
+    return inputs
+
+
+def _traced(name, inputs, **params):
+    plugin = PLUGINS[name](PLUGINS[name].Params(end_inset=1.0, **params))
+    outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
+               for v in ("left", "right")}
+    logged = []
+    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0), _logger=lambda *a: logged.append(a))
+    return outputs, plugin.reconcile(outputs, ctx), logged
+
+
+@pytest.mark.parametrize("name", PLUGINS)
+def test_both_views_are_cut_where_the_image_stops_looking_like_the_thread(name):
+    inputs = _views()
+    before, after, logged = _traced(name, inputs, appearance_level=0.6)
+    for view, shift in (("left", 0.0), ("right", 30.0)):
+        assert before[view]["end"][0] + shift > 122.0  # the response carried the trace on
+        end = after[view]["end"]
+        assert abs(end[0] + shift - 100.0) < 4.0, (view, end)
+        assert np.array_equal(after[view]["centerline"][-1], end)
+    assert sorted(view for name, _, view in logged if name == "uncut_centerline") == ["left", "right"]
+    # off by default
+    _, kept, _ = _traced(name, inputs)
+    assert all(kept[v]["end"][0] + s > 122.0 for v, s in (("left", 0.0), ("right", 30.0)))
+
+
+@pytest.mark.parametrize("name", PLUGINS)
+def test_a_faint_stretch_in_one_view_only_cuts_neither(name):
+    inputs = _views(faint_in=("right",))
+    before, after, _ = _traced(name, inputs, appearance_level=0.6)
+    for view in ("left", "right"):
+        assert np.array_equal(after[view]["centerline"], before[view]["centerline"])
