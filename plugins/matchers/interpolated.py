@@ -453,6 +453,8 @@ class InterpolatedParams(Params):
     photometric_along_px: float = Field(6.0, gt=0, le=50, description="with photometric: the compared patch reaches this far (px) either way along the thread")
     photometric_across_px: float = Field(4.0, gt=0, le=50, description="with photometric: and this far either way across it (the thread's half-width and a margin)")
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
+    photometric_wide_search_px: float | None = Field(None, gt=0, le=50, description="with photometric: the search also reaches this many px, and a minimum there (inside the search) whose difference is at most photometric_wide_ratio times the least within photometric_search_px replaces it: one view's trace swung off the thread, so the row crossings' disparity is farther off (`refine_disparity`); None: not")
+    photometric_wide_ratio: float = Field(0.5, gt=0, lt=1, description="with photometric_wide_search_px: how much deeper (as a ratio of differences) the wide minimum must be")
     photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
     photometric_rows: bool = Field(False, description="with photometric: then measure the stretches along the rows that its patches could not (|dy/ds| below photometric_min_slope) with longer patches bent with the thread, which line up its gentle bends and its grain (`photometric.refine_along_rows`)")
@@ -499,6 +501,7 @@ class Interpolated(Matcher):
                 images["left"], images["right"], result.left, result.left[:, 0] - result.right[:, 0],
                 along_px=p.photometric_along_px, across_px=p.photometric_across_px,
                 search_px=p.photometric_search_px, min_slope=p.photometric_min_slope,
+                wide_search_px=p.photometric_wide_search_px, wide_ratio=p.photometric_wide_ratio,
             )
             if p.photometric_refill:
                 disparity = refill_gaps(result.left, disparity, measured, 3.0 * p.slope_window_px, p.max_disparity_slope)

@@ -74,14 +74,22 @@ def refine_disparity(
     across_step_px: float = 1.0,
     spacing_px: float = 2.0,
     min_slope: float = 0.3,
+    wide_search_px: float | None = None,
+    wide_ratio: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity at each left point (rectified (x, y), ordered along the thread) measured by
     comparing the two rectified images, starting from ``disparity`` (the row matches').
 
-    The images are compared at points ``spacing_px`` apart along the thread. Returns
-    (disparity, measured): ``measured`` is True where the images gave the disparity; elsewhere
-    the correction (new minus given) is interpolated along the thread from the
-    measured points (the given disparity is returned unchanged when fewer than two are).
+    The images are compared at points ``spacing_px`` apart along the thread. With
+    ``wide_search_px`` (> ``search_px``) the search also reaches that far, and a strict minimum
+    there replaces the narrow search's where its difference is at most ``wide_ratio`` times the
+    narrow one's least: the given disparity was farther off (one view's trace swung off the
+    thread there, and the narrow search settled in a shallow dip). On plain stretches a wide
+    search finds wrong minima too, but hardly deeper than the right one (0.6-0.9 of it on the
+    tuning scenes looked at, against 0.05-0.4 where the given disparity was 5-9 px off). Returns (disparity, measured): ``measured`` is True where
+    the images gave the disparity; elsewhere the correction (new minus given) is interpolated
+    along the thread from the measured points (the given disparity is returned unchanged when
+    fewer than two are).
     """
     all_points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     all_given = np.asarray(disparity, dtype=np.float64).reshape(-1)
@@ -100,7 +108,10 @@ def refine_disparity(
     across = np.arange(-across_px, across_px + 1e-9, across_step_px)
     a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
     patch = (points[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
-    shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
+    narrow = np.arange(-search_px, search_px + step_px / 2, step_px)
+    reach = max(search_px, wide_search_px or 0.0)
+    extra = int(round((reach - search_px) / step_px))  # wide shifts on either side of the narrow ones
+    shifts = np.concatenate([narrow[0] - step_px * np.arange(extra, 0, -1), narrow, narrow[-1] + step_px * np.arange(1, extra + 1)])
     # every shifted patch at once: (N, K, P) sample points in the right image
     moved = np.repeat(patch[:, None], len(shifts), axis=1)
     moved[..., 0] -= (given[:, None] + shifts[None, :]).astype(np.float32)[..., None]
@@ -121,7 +132,14 @@ def refine_disparity(
     candidate -= reference[:, None]
     candidate *= candidate
     cost = candidate.reshape(len(points), len(shifts), -1).sum(axis=2)
-    _, i, offset, strict = _least_cost(cost)
+    inner = cost[:, extra : extra + len(narrow)]
+    _, i, offset, strict = _least_cost(inner)
+    i = i + extra
+    if extra:
+        _, wide_i, wide_offset, wide_strict = _least_cost(cost)
+        rows = np.arange(len(cost))
+        deeper = wide_strict & (cost[rows, wide_i] <= wide_ratio * inner.min(axis=1))
+        i[deeper], offset[deeper], strict[deeper] = wide_i[deeper], wide_offset[deeper], True
     measured_disparity = given + shifts[i] + offset * step_px
     measured = strict & (np.abs(tangent[:, 1]) >= min_slope)
     measured_all[at[measured]] = True

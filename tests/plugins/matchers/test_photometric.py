@@ -67,6 +67,29 @@ def test_a_right_disparity_stays(pair):
     assert np.abs(refined - truth).max() < 0.3
 
 
+
+def test_a_disparity_far_off_is_found_by_the_wide_search_only(pair):
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    # one view's trace swung 7 px off the thread for 30 rows: the row crossings' disparity with it
+    off = (points[:, 1] >= 100) & (points[:, 1] < 130)
+    given = truth + np.where(off, -7.0, 0.0)
+    narrow, _ = refine_disparity(*pair, points, given)
+    assert np.abs(narrow - truth)[off].mean() > 3.0  # out of the narrow search's reach (3 px)
+    wide, measured = refine_disparity(*pair, points, given, wide_search_px=9.0)
+    assert measured[off].sum() >= 0.4 * off.sum()
+    # (the correction is interpolated between measured points, every 2 px: the given disparity's
+    # 7 px steps at either edge of the stretch leave a point on each side half corrected)
+    inner = (points[:, 1] >= 101) & (points[:, 1] < 128)
+    outer = (points[:, 1] < 99) | (points[:, 1] > 130)
+    assert np.abs(wide - truth)[inner].max() < 0.3
+    assert np.abs(wide - truth)[outer].max() < 0.3
+    # where the given disparity was right the wide search changes nothing
+    assert np.array_equal(wide[~off & (points[:, 1] < 90)], narrow[~off & (points[:, 1] < 90)])
+    # a wide minimum only a little deeper does not count
+    strict, _ = refine_disparity(*pair, points, given, wide_search_px=9.0, wide_ratio=1e-6)
+    assert np.array_equal(strict, narrow)
+
 def test_a_stretch_along_the_rows_is_not_measured_but_interpolated():
     # a thread that runs down, then along a row, then down again
     image = np.full((120, 200), 0.7, np.float32)
