@@ -75,16 +75,17 @@ def refine_disparity(
     spacing_px: float = 2.0,
     min_slope: float = 0.3,
     wide_search_px: float | None = None,
-    wide_ratio: float = 0.5,
+    wide_ratio: float = 0.4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity at each left point (rectified (x, y), ordered along the thread) measured by
     comparing the two rectified images, starting from ``disparity`` (the row matches').
 
     The images are compared at points ``spacing_px`` apart along the thread. With
-    ``wide_search_px`` (> ``search_px``) the search also reaches that far, and a strict minimum
-    there replaces the narrow search's where its difference is at most ``wide_ratio`` times the
-    narrow one's least: the given disparity was farther off (one view's trace swung off the
-    thread there, and the narrow search settled in a shallow dip). On plain stretches a wide
+    ``wide_search_px`` (> ``search_px``) the search also reaches that far (in steps of twice
+    ``step_px``, then ``step_px`` round the best), and a minimum there, inside the wide search,
+    replaces the narrow search's where its difference is at most ``wide_ratio`` times the narrow
+    one's least: the given disparity was farther off (one view's trace swung off the thread
+    there, and the narrow search settled in a shallow dip). On plain stretches a wide
     search finds wrong minima too, but hardly deeper than the right one (0.6-0.9 of it on the
     tuning scenes looked at, against 0.05-0.4 where the given disparity was 5-9 px off). Returns (disparity, measured): ``measured`` is True where
     the images gave the disparity; elsewhere the correction (new minus given) is interpolated
@@ -109,38 +110,58 @@ def refine_disparity(
     a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
     patch = (points[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
     narrow = np.arange(-search_px, search_px + step_px / 2, step_px)
-    reach = max(search_px, wide_search_px or 0.0)
-    extra = int(round((reach - search_px) / step_px))  # wide shifts on either side of the narrow ones
-    shifts = np.concatenate([narrow[0] - step_px * np.arange(extra, 0, -1), narrow, narrow[-1] + step_px * np.arange(1, extra + 1)])
-    # every shifted patch at once: (N, K, P) sample points in the right image
-    moved = np.repeat(patch[:, None], len(shifts), axis=1)
-    moved[..., 0] -= (given[:, None] + shifts[None, :]).astype(np.float32)[..., None]
+    wide = wide_search_px is not None and wide_search_px > search_px
+    reach = wide_search_px if wide else search_px
     # only the images' region round the thread is converted and sampled (a margin for the
     # cubic kernel's reach, so the crop's edges change nothing)
-    x0 = int(max(np.floor(min(patch[..., 0].min(), moved[..., 0].min())) - 3, 0))
+    x0 = int(max(np.floor(min(patch[..., 0].min(), (patch[..., 0] - given[:, None]).min() - reach)) - 3, 0))
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(max(patch[..., 0].max(), moved[..., 0].max())) + 4)
+    x1 = int(np.ceil(max(patch[..., 0].max(), (patch[..., 0] - given[:, None]).max() + reach)) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
     left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    for points_xy in (patch, moved):  # into the crops' pixels, in place (x and y as strided passes)
-        points_xy[..., 0] -= np.float32(x0)
-        points_xy[..., 1] -= np.float32(y0)
+    patch[..., 0] -= np.float32(x0)  # into the crops' pixels
+    patch[..., 1] -= np.float32(y0)
     reference = sample_cubic(left_crop, patch)  # (N, P[, C])
     reference -= reference.mean(axis=1, keepdims=True)
-    candidate = sample_cubic(right_crop, moved)  # (N, K, P[, C])
-    candidate -= _mean_over_patch(candidate)
-    candidate -= reference[:, None]
-    candidate *= candidate
-    cost = candidate.reshape(len(points), len(shifts), -1).sum(axis=2)
-    inner = cost[:, extra : extra + len(narrow)]
-    _, i, offset, strict = _least_cost(inner)
-    i = i + extra
-    if extra:
-        _, wide_i, wide_offset, wide_strict = _least_cost(cost)
-        rows = np.arange(len(cost))
-        deeper = wide_strict & (cost[rows, wide_i] <= wide_ratio * inner.min(axis=1))
-        i[deeper], offset[deeper], strict[deeper] = wide_i[deeper], wide_offset[deeper], True
-    measured_disparity = given + shifts[i] + offset * step_px
+
+    def costs(rows: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+        """The difference of each of ``rows``' patches with the right image at each shift
+        (``shifts`` (K,) for all, or (len(rows), K) each): (len(rows), K)."""
+        shifts = np.broadcast_to(shifts, (len(rows), shifts.shape[-1]))
+        # every shifted patch at once: (n, K, P) sample points in the right image
+        moved = np.repeat(patch[rows][:, None], shifts.shape[1], axis=1)
+        moved[..., 0] -= (given[rows][:, None] + shifts).astype(np.float32)[..., None]
+        candidate = sample_cubic(right_crop, moved)  # (n, K, P[, C])
+        candidate -= _mean_over_patch(candidate)
+        candidate -= reference[rows][:, None]
+        candidate *= candidate
+        return candidate.reshape(len(rows), shifts.shape[1], -1).sum(axis=2)
+
+    everyone = np.arange(len(points))
+    cost = costs(everyone, narrow)
+    _, i, offset, strict = _least_cost(cost)
+    shift = narrow[i] + offset * step_px
+    if wide:
+        # beyond the narrow search in steps of twice as long; where that finds a difference
+        # at most wide_ratio of the narrow least, inside the wide search, the fine steps
+        # round it give the minimum
+        coarse_step = 2 * step_px
+        outer = np.arange(search_px + coarse_step, wide_search_px + 1e-9, coarse_step)
+        coarse = np.concatenate([-outer[::-1], outer])
+        far = costs(everyone, coarse)
+        k = np.argmin(far, axis=1)
+        least = cost.min(axis=1)
+        inside = (k > 0) & (k < len(coarse) - 1)
+        looked = np.flatnonzero(inside & (far[everyone, k] <= wide_ratio * least))
+        if len(looked):
+            fine = coarse[k[looked]][:, None] + step_px * np.arange(-2, 3)[None, :]
+            near = costs(looked, fine)
+            _, j, fine_offset, fine_strict = _least_cost(near)
+            deeper = fine_strict & (near[np.arange(len(looked)), j] <= wide_ratio * least[looked])
+            take = looked[deeper]
+            shift[take] = fine[deeper, j[deeper]] + fine_offset[deeper] * step_px
+            strict[take] = True
+    measured_disparity = given + shift
     measured = strict & (np.abs(tangent[:, 1]) >= min_slope)
     measured_all[at[measured]] = True
     if measured.sum() < 2:

@@ -84,11 +84,12 @@ def test_a_disparity_far_off_is_found_by_the_wide_search_only(pair):
     outer = (points[:, 1] < 99) | (points[:, 1] > 130)
     assert np.abs(wide - truth)[inner].max() < 0.3
     assert np.abs(wide - truth)[outer].max() < 0.3
-    # where the given disparity was right the wide search changes nothing
-    assert np.array_equal(wide[~off & (points[:, 1] < 90)], narrow[~off & (points[:, 1] < 90)])
+    # where the given disparity was right the wide search changes nothing (but the float32
+    # rounding of sample positions in its wider crop of the images)
+    assert np.allclose(wide[~off & (points[:, 1] < 90)], narrow[~off & (points[:, 1] < 90)], atol=1e-4)
     # a wide minimum only a little deeper does not count
     strict, _ = refine_disparity(*pair, points, given, wide_search_px=9.0, wide_ratio=1e-6)
-    assert np.array_equal(strict, narrow)
+    assert np.allclose(strict, narrow, atol=1e-4)
 
 def test_a_stretch_along_the_rows_is_not_measured_but_interpolated():
     # a thread that runs down, then along a row, then down again
