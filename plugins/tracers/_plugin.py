@@ -14,7 +14,7 @@ from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
 from ._centerline import (
-    polyline_length, resample_polyline, ridge_halfwidth, rim_response, sample_bilinear, smooth_polyline, twin_spread,
+    _arc_length, polyline_length, resample_polyline, ridge_halfwidth, rim_response, sample_bilinear, smooth_polyline, twin_spread,
     unit_normals,
 )
 from ._common import Trace, TracerParams, reached_window, valid_region
@@ -139,7 +139,7 @@ def check_stereo(
 def cut_at_arc(line: np.ndarray, arc: float) -> np.ndarray:
     """The polyline (N, 2) up to arc length ``arc`` (px), its last point interpolated."""
     line = np.asarray(line, dtype=np.float64)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    s = _arc_length(line)
     k = int(np.searchsorted(s, arc, side="right"))
     if k >= len(line):
         return line
