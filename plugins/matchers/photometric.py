@@ -85,12 +85,13 @@ def refine_disparity(
     ``step_px``, then ``step_px`` round the best), and a minimum there, inside the wide search,
     replaces the narrow search's where its difference is at most ``wide_ratio`` times the narrow
     one's least: the given disparity was farther off (one view's trace swung off the thread
-    there, and the narrow search settled in a shallow dip). On plain stretches a wide
-    search finds wrong minima too, but hardly deeper than the right one (0.6-0.9 of it on the
-    tuning scenes looked at, against 0.05-0.4 where the given disparity was 5-9 px off). Returns (disparity, measured): ``measured`` is True where
-    the images gave the disparity; elsewhere the correction (new minus given) is interpolated
-    along the thread from the measured points (the given disparity is returned unchanged when
-    fewer than two are).
+    there, and the narrow search settled in a shallow dip). On plain stretches a wide search
+    finds wrong minima too, but hardly deeper than the right one (0.6-0.9 of it on the tuning
+    scenes looked at, against 0.05-0.4 where the given disparity was 5-9 px off).
+
+    Returns (disparity, measured): ``measured`` is True where the images gave the disparity;
+    elsewhere the correction (new minus given) is interpolated along the thread from the
+    measured points (the given disparity is returned unchanged when fewer than two are).
     """
     all_points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     all_given = np.asarray(disparity, dtype=np.float64).reshape(-1)

@@ -55,10 +55,17 @@ def thread_profile(
     ``reference_px`` unless given)."""
     points = np.asarray(centerline, dtype=np.float64)
     if halfwidth is None:
-        near = points[: max(int(reference_px), 3)]
-        halfwidth = ridge_halfwidth(near, unit_normals(smooth_polyline(points, 2.0))[: len(near)], response)
+        halfwidth = thread_halfwidth(points, response, reference_px)
     mass, width = response_mass(points, response, 2.0 * halfwidth + 1.0)
     return mass, width, float(halfwidth)
+
+
+def thread_halfwidth(centerline: np.ndarray, response: np.ndarray, reference_px: float = 100.0) -> float:
+    """The response's half-width across the thread (`ridge_halfwidth`) over the first
+    ``reference_px`` points of a centreline sampled about 1 px apart."""
+    points = np.asarray(centerline, dtype=np.float64)
+    near = points[: max(int(reference_px), 3)]
+    return ridge_halfwidth(near, unit_normals(smooth_polyline(points, 2.0))[: len(near)], response)
 
 
 def thread_extent(

@@ -13,12 +13,9 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import (
-    _arc_length, polyline_length, resample_polyline, ridge_halfwidth, rim_response, sample_bilinear, smooth_polyline, twin_spread,
-    unit_normals,
-)
+from ._centerline import _arc_length, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
-from ._extent import appearance_extent
+from ._extent import appearance_extent, thread_halfwidth
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
@@ -168,8 +165,7 @@ def appearance_cut(
         line = resample_polyline(np.asarray(centerlines[view], np.float64) - v.offset, 1.0)
         if len(line) < 3:
             return {}
-        near = line[:100]
-        halfwidth = ridge_halfwidth(near, unit_normals(smooth_polyline(line, 2.0))[: len(near)], v.response)
+        halfwidth = thread_halfwidth(line, v.response)
         last = appearance_extent(line, v.image, halfwidth=halfwidth, level=params.appearance_level)
         if last is None:
             return {}
