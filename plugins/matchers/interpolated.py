@@ -43,6 +43,10 @@ robust where plain row matching fails:
    bent with the thread (`photometric.refine_along_rows`): its gentle bends and its grain line
    up at one shift, which catches a thread that arches off the tissue along the rows (a bump of
    several px in disparity that an interpolation from the stretch's ends cannot know of).
+   With ``photometric_path`` a stretch where the right trace itself wandered off the thread, so
+   that its row crossings are 10-40 px off, is found and repaired from the left centreline
+   alone (`photometric.repair_disparity`: one path through the strips' differences at every
+   disparity, taken where it parts from the measured disparity and matches clearly better).
 
 Matched right points are returned on the same row as their left points, so eq. 23 applies
 directly. `match_interpolated` is the pure function; `Interpolated` the plugin.
@@ -60,7 +64,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
 
-from .photometric import refine_along_rows, refine_disparity
+from .photometric import refine_along_rows, refine_disparity, repair_disparity
 from .polyline import (
     arc_length,
     clean_polyline,
@@ -455,6 +459,11 @@ class InterpolatedParams(Params):
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
     photometric_wide_search_px: float | None = Field(None, gt=0, le=50, description="with photometric: the search also reaches this many px, and a minimum there (inside the search) whose difference is at most photometric_wide_ratio times the least within photometric_search_px replaces it: one view's trace swung off the thread, so the row crossings' disparity is farther off (`refine_disparity`); None: not")
     photometric_wide_ratio: float = Field(0.4, gt=0, lt=1, description="with photometric_wide_search_px: how much deeper (as a ratio of differences) the wide minimum must be (0.3 and 0.4 measured alike on the tuning scenes, 0.5 and 0.6 worse)")
+    photometric_path: bool = Field(False, description="with photometric: the disparity along the whole left centreline is also found as one path through the images' differences at every disparity (`photometric.disparity_path`: the right centreline only bounds the search), and taken where it lies more than photometric_path_px from the row matches' and differs less (photometric_path_ratio): the right trace wandered off the thread there, so its row crossings are far off")
+    photometric_path_px: float = Field(2.0, gt=0, le=50, description="with photometric_path: the path's disparity replaces the measured one only where they differ by more than this (px)")
+    photometric_path_ratio: float = Field(0.8, gt=0, le=1, description="with photometric_path: and where its difference is at most this fraction of the measured disparity's")
+    photometric_path_max_cost: float = Field(0.6, gt=0, description="with photometric_path: and where the path's normalised difference is at most this (the strips match; unrelated ones differ by about 1 to 2)")
+    photometric_path_change: float = Field(0.15, gt=0, le=10, description="with photometric_path: the path's cost per pixel of disparity change between neighbours 2 px apart, against normalised differences (0 alike, about 1 unrelated); it keeps the path from wandering where the strips see no thread")
     photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
     photometric_rows: bool = Field(False, description="with photometric: then measure the stretches along the rows that its patches could not (|dy/ds| below photometric_min_slope) with longer patches bent with the thread, which line up its gentle bends and its grain (`photometric.refine_along_rows`)")
@@ -513,6 +522,14 @@ class Interpolated(Matcher):
                     iterations=p.photometric_rows_iterations,
                 )
                 ctx.log("photometric_rows", result.left[looked])
+            if p.photometric_path:
+                disparity, adopted = repair_disparity(
+                    images["left"], images["right"], result.left, disparity,
+                    along_px=p.photometric_along_px, across_px=p.photometric_across_px, change_cost=p.photometric_path_change,
+                    min_px=p.photometric_path_px, ratio=p.photometric_path_ratio, max_cost=p.photometric_path_max_cost,
+                    min_slope=p.photometric_min_slope,
+                )
+                ctx.log("photometric_path", result.left[adopted])
             right = np.column_stack([result.left[:, 0] - disparity, result.left[:, 1]])
             ctx.log("photometric", result.left[measured])
         return {"left": result.left, "right": right}

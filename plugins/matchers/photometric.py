@@ -23,10 +23,21 @@ patch that follows the thread for 10 px either way, bent with it, sees the threa
 and the grain along it, which a row shift does not slide along the thread; only where the
 difference between the best and the worst shift is large (``min_contrast``) does a shift count.
 
-`refine_disparity` and `refine_along_rows` are the pure functions; the interpolated matcher uses
-them with ``photometric`` and ``photometric_rows``.
+Both start from the row crossings' disparity and search near it. Where the right trace itself
+wandered off the thread for a stretch, the crossings there are 10-40 px off, beyond any local
+search; `disparity_path` then finds the disparity along the left centreline alone, as one path
+through the strips' differences at every disparity of the thread's range (dynamic programming
+with a cost per pixel of disparity change), and `adopt_path` takes it over whole stretches where
+it parts from the given disparity and matches clearly better. `repair_disparity` does both only
+round the samples whose strip no longer matches at the given disparity (`strip_costs`).
+
+`refine_disparity`, `refine_along_rows` and `repair_disparity` are the pure functions; the
+interpolated matcher uses them with ``photometric``, ``photometric_rows`` and
+``photometric_path``.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from suturekit.framework.imageops import sample_cubic, to_float
@@ -325,3 +336,263 @@ def _smooth_within(arc: np.ndarray, values: np.ndarray, stretches, sigma_px: flo
         w = np.exp(-0.5 * (d / sigma_px) ** 2)
         out[lo:hi + 1] = ((w @ values[span]) / w.sum(axis=1))[1:-1]
     return out
+
+
+@dataclass(frozen=True)
+class DisparityPath:
+    """`disparity_path`'s answer at its sample points (every ``spacing_px`` of the left arc):
+    ``index`` the left points sampled, ``disparity`` the path's, ``cost`` the difference there
+    (normalised: 0 alike, about 2 unrelated), and the cost volume ``costs`` (samples x
+    ``shifts``) it was found in, so that other disparities can be weighed (`cost_at`)."""
+
+    index: np.ndarray
+    disparity: np.ndarray
+    cost: np.ndarray
+    shifts: np.ndarray
+    costs: np.ndarray
+
+    def cost_at(self, disparity: np.ndarray) -> np.ndarray:
+        """The normalised difference at each sample for the given disparities (linear between
+        the volume's shifts; outside them the worst of the sample's)."""
+        d = np.asarray(disparity, dtype=np.float64).reshape(-1)
+        pos = (d - self.shifts[0]) / (self.shifts[1] - self.shifts[0])
+        i = np.clip(np.floor(pos).astype(np.int64), 0, len(self.shifts) - 2)
+        frac = np.clip(pos - i, 0.0, 1.0)
+        rows = np.arange(len(d))
+        out = (1 - frac) * self.costs[rows, i] + frac * self.costs[rows, i + 1]
+        outside = (pos < 0) | (pos > len(self.shifts) - 1)
+        out[outside] = self.costs[outside].max(axis=1)
+        return out
+
+
+def disparity_path(
+    left_image: np.ndarray,
+    right_image: np.ndarray,
+    left_points: np.ndarray,
+    disparity: np.ndarray,
+    *,
+    along_px: float = 6.0,
+    across_px: float = 4.0,
+    spacing_px: float = 2.0,
+    margin_px: float = 24.0,
+    step_px: float = 1.0,
+    change_cost: float = 0.05,
+    max_shifts: int = 241,
+    chunk: int = 16,
+) -> DisparityPath:
+    """The disparity along the whole thread as one path through the images' differences, from
+    the left centreline alone (the right one only bounds the search).
+
+    Every ``spacing_px`` along the left arc the strip round the thread (as in
+    `refine_disparity`) is compared with the right image at every disparity, ``step_px``
+    apart, from ``margin_px`` below the given disparities' 5th percentile to as far above their
+    95th: the zero-mean squared difference divided by the strip's own energy. Dynamic
+    programming then picks the disparities that minimise the sum of those differences plus
+    ``change_cost`` per pixel of disparity change between neighbours (a thread's depth changes
+    gradually; along the rows, where a shift only slides the strip along the thread, the
+    neighbours decide), and a parabola through each sample's neighbours gives it sub-pixel.
+    Where one view's trace has wandered off the thread its row crossings (the given
+    disparities) are far off, but the left strips still find the right image's thread."""
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    given = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    if len(points) != len(given) or len(points) < 2:
+        raise ValueError(f"need at least 2 points with one disparity each, got {len(points)} and {len(given)}")
+    arc = arc_length(points)
+    index = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    centres, tangent = points[index], _tangents(points)[index]
+    finite = given[np.isfinite(given)]
+    lo = np.floor(np.percentile(finite, 5) - margin_px)
+    hi = np.ceil(np.percentile(finite, 95) + margin_px)
+    shifts = np.arange(lo, hi + step_px / 2, step_px)
+    if len(shifts) > max_shifts:  # a range that wide is not one thread's
+        middle = 0.5 * (lo + hi)
+        shifts = middle + step_px * (np.arange(max_shifts) - max_shifts // 2)
+    costs = strip_costs(left_image, right_image, centres, tangent, np.broadcast_to(shifts, (len(index), len(shifts))),
+                        along_px=along_px, across_px=across_px, chunk=chunk)
+    chosen = _cheapest_path(costs, change_cost * step_px)
+    rows = np.arange(len(index))
+    i = np.clip(chosen, 1, len(shifts) - 2)
+    c0, c1, c2 = costs[rows, i - 1], costs[rows, i], costs[rows, i + 1]
+    curvature = c0 - 2 * c1 + c2
+    offset = np.where((chosen == i) & (curvature > 0), np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5), 0.0)
+    return DisparityPath(index, shifts[chosen] + np.where(chosen == i, offset, 0.0) * step_px, costs[rows, chosen], shifts, costs)
+
+
+def strip_costs(
+    left_image: np.ndarray, right_image: np.ndarray, centres: np.ndarray, tangent: np.ndarray, shifts: np.ndarray,
+    *, along_px: float = 6.0, across_px: float = 4.0, chunk: int = 16,
+) -> np.ndarray:
+    """The normalised difference between the strip round each left point of ``centres`` (N, 2;
+    ``tangent`` its unit direction along the thread, ``along_px`` either way along it and
+    ``across_px`` across) and the right image shifted left by each of that point's ``shifts``
+    (N, K disparities): the zero-mean squared difference over the strip and the channels
+    divided by the left strip's own energy, so 0 alike and about 1-2 unrelated (N, K)."""
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    shifts = np.asarray(shifts, dtype=np.float64).reshape(len(centres), -1)
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    along = np.arange(-along_px, along_px + 1e-9, 1.0)
+    across = np.arange(-across_px, across_px + 1e-9, 1.0)
+    a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
+    patch = (centres[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
+    x0 = int(max(np.floor(patch[..., 0].min() - max(shifts.max(), 0.0)) - 3, 0))
+    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
+    x1 = int(np.ceil(patch[..., 0].max() - min(shifts.min(), 0.0)) + 4)
+    y1 = int(np.ceil(patch[..., 1].max()) + 4)
+    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
+    patch[..., 0] -= np.float32(x0)
+    patch[..., 1] -= np.float32(y0)
+    reference = sample_cubic(left_crop, patch).reshape(len(centres), patch.shape[1], -1)  # (N, P, C)
+    reference -= reference.mean(axis=1, keepdims=True)
+    energy = np.einsum("npc,npc->n", reference, reference)
+    scale = 1.0 / np.maximum(energy, 1e-6 * reference[0].size)
+    size = patch.shape[1]
+    costs = np.empty(shifts.shape)
+    for k0 in range(0, shifts.shape[1], chunk):
+        part = shifts[:, k0:k0 + chunk].astype(np.float32)  # (N, k)
+        moved = np.repeat(patch[:, None], part.shape[1], axis=1)
+        moved[..., 0] -= part[:, :, None]
+        candidate = sample_cubic(right_crop, moved).reshape(len(centres), part.shape[1], size, -1)
+        cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
+        cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
+        cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
+        cost += energy[:, None]
+        costs[:, k0:k0 + chunk] = cost * scale[:, None]
+    return costs
+
+
+def _cheapest_path(costs: np.ndarray, change: float) -> np.ndarray:
+    """The column per row of ``costs`` (N, K) minimising the sum of the costs plus ``change``
+    times the absolute difference of consecutive columns (Viterbi). The best predecessor of each
+    column under the L1 transition, min over j of total[j] + change |i - j|, is the lesser of a
+    running minimum of total[j] - change j from the left (plus change i) and of total[j] +
+    change j from the right (less change i): O(K) per row."""
+    n, k = costs.shape
+    columns = np.arange(k)
+    ramp = change * columns
+    total = costs[0].astype(np.float64).copy()
+    back = np.empty((n, k), dtype=np.int64)
+    back[0] = columns
+    for r in range(1, n):
+        low = total - ramp
+        low_min = np.minimum.accumulate(low)
+        low_at = np.maximum.accumulate(np.where(low <= low_min, columns, 0))
+        high = (total + ramp)[::-1]
+        high_min = np.minimum.accumulate(high)[::-1]
+        high_at = (k - 1 - np.maximum.accumulate(np.where(high <= np.minimum.accumulate(high), columns, 0)))[::-1]
+        from_left = low_min + ramp
+        from_right = high_min - ramp
+        left_wins = from_left <= from_right
+        back[r] = np.where(left_wins, low_at, high_at)
+        total = np.where(left_wins, from_left, from_right) + costs[r]
+    out = np.empty(n, dtype=np.int64)
+    out[-1] = int(np.argmin(total))
+    for r in range(n - 1, 0, -1):
+        out[r - 1] = back[r, out[r]]
+    return out
+
+
+def adopt_path(
+    left_points: np.ndarray, disparity: np.ndarray, path: DisparityPath, *, min_px: float = 2.0, ratio: float = 0.8,
+    max_cost: float = 0.6, min_slope: float = 0.3, near_px: float = 0.5, max_change: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``disparity`` (one per left point) with ``path``'s taken over whole stretches where the
+    two part: runs of samples more than ``near_px`` apart that somewhere part by more than
+    ``min_px``. A run is taken when, over its samples where the thread's |dy/ds| reaches
+    ``min_slope`` (along the rows a shift slides the strip along the thread, and the path's
+    minima there wander along it; at least two such samples), the path's mean difference
+    (`DisparityPath.cost_at`) is at most ``ratio`` times that of ``disparity`` and at most
+    ``max_cost`` (the strips match: unrelated ones differ by about 1 to 2, and the least of many
+    such differences is still well above that), and where the path's disparity changes by at
+    most ``max_change`` px per px of arc along the run and into its neighbours (faster, it
+    jumped to some other stripe of the surface that matched better for a few samples: the
+    thread's depth does not). A whole run, so that the disparity does not
+    jump where a test passes at one sample and fails at the next (a jump is a spike in depth).
+    Between samples the change is interpolated along the arc. Returns (disparity, adopted):
+    ``adopted`` marks the points nearest the samples taken."""
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    current = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    adopted = np.zeros(len(current), dtype=bool)
+    at = current[path.index]
+    apart = np.abs(path.disparity - at)
+    steep = np.abs(_tangents(points)[path.index, 1]) >= min_slope
+    path_cost, given_cost = path.cost, path.cost_at(at)
+    take = np.zeros(len(at), dtype=bool)
+    arc = arc_length(points)
+    sample_arc = arc[path.index]
+    rate = np.abs(np.diff(path.disparity)) / np.maximum(np.diff(sample_arc), 1e-9)  # between samples i, i + 1
+    parted = np.flatnonzero(np.diff(np.concatenate([[0], (apart > near_px).astype(np.int8), [0]])))
+    for lo, hi in zip(parted[::2], parted[1::2]):  # runs [lo, hi)
+        run = slice(lo, hi)
+        looked = steep[run]
+        if apart[run].max() <= min_px or looked.sum() < 2 or rate[max(lo - 1, 0):hi].max(initial=0.0) > max_change:
+            continue
+        mean_path, mean_given = path_cost[run][looked].mean(), given_cost[run][looked].mean()
+        take[run] = mean_path <= max_cost and mean_path <= ratio * mean_given
+    if not take.any():
+        return current.copy(), adopted
+    adopted[path.index[take]] = True
+    change = np.where(take, path.disparity - at, 0.0)
+    return current + np.interp(arc, arc[path.index], change), adopted
+
+
+def repair_disparity(
+    left_image: np.ndarray,
+    right_image: np.ndarray,
+    left_points: np.ndarray,
+    disparity: np.ndarray,
+    *,
+    along_px: float = 6.0,
+    across_px: float = 4.0,
+    spacing_px: float = 2.0,
+    change_cost: float = 0.15,
+    min_px: float = 2.0,
+    ratio: float = 0.8,
+    max_cost: float = 0.6,
+    min_slope: float = 0.3,
+    suspect_cost: float = 0.6,
+    suspect_ratio: float = 4.0,
+    reach_px: float = 60.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``disparity`` (one per left point, tip to end) repaired where it has left the thread:
+    `disparity_path` and `adopt_path` over the stretches that need a look.
+
+    The strips are first compared at the given disparity only (`strip_costs`, every
+    ``spacing_px``). A sample whose difference exceeds both ``suspect_cost`` and
+    ``suspect_ratio`` times the median (the images' noise sets the level of a sound match: a few
+    hundredths on a clean view, a few tenths on a dark or dim one; where the right trace left the
+    thread the given disparity's strips differ 5-300 times the median on the tuning and
+    validation scenes, and a lower bar sends the path to half the threads, mostly to their
+    ends, where the strip reaches past the thread) is suspect; the path is found
+    and weighed over each stretch of the thread within ``reach_px`` of arc of suspect samples
+    (merged where they meet), the sound thread on either side anchoring it. Most threads have no
+    suspect sample, and then nothing more is computed. Returns (disparity, adopted) as
+    `adopt_path` does, over the whole centreline."""
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    out = np.asarray(disparity, dtype=np.float64).reshape(-1).copy()
+    adopted = np.zeros(len(out), dtype=bool)
+    if len(points) < 3 or len(points) != len(out):
+        return out, adopted
+    arc = arc_length(points)
+    index = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    now = strip_costs(left_image, right_image, points[index], _tangents(points)[index], out[index][:, None],
+                      along_px=along_px, across_px=across_px)[:, 0]
+    suspect = index[now > max(suspect_cost, suspect_ratio * float(np.median(now)))]
+    if len(suspect) == 0:
+        return out, adopted
+    # the stretches within reach of a suspect sample, merged where they overlap
+    starts = np.searchsorted(arc, arc[suspect] - reach_px, side="left")
+    stops = np.searchsorted(arc, arc[suspect] + reach_px, side="right")
+    stretches: list[list[int]] = []
+    for lo, hi in zip(starts, stops):
+        if stretches and lo <= stretches[-1][1]:
+            stretches[-1][1] = max(stretches[-1][1], int(hi))
+        else:
+            stretches.append([int(lo), int(hi)])
+    for lo, hi in stretches:
+        if hi - lo < 3:
+            continue
+        path = disparity_path(left_image, right_image, points[lo:hi], out[lo:hi], along_px=along_px, across_px=across_px,
+                              spacing_px=spacing_px, change_cost=change_cost)
+        out[lo:hi], adopted[lo:hi] = adopt_path(points[lo:hi], out[lo:hi], path, min_px=min_px, ratio=ratio,
+                                                 max_cost=max_cost, min_slope=min_slope)
+    return out, adopted

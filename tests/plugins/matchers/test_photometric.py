@@ -289,3 +289,130 @@ def test_a_lone_measured_point_inside_a_stretch_is_looked_at_again():
     refined, looked = refine_along_rows(*images, points, given, measured)
     assert looked[centre]
     assert abs(refined[centre] - truth[centre]) < 2.0
+
+
+def test_the_disparity_path_finds_the_thread_where_the_row_crossings_are_far_off(pair):
+    from suturekit.plugins.matchers.photometric import adopt_path, disparity_path
+
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    # the right trace wandered off the thread for 40 rows: its row crossings 15 px off there,
+    # beyond any local search
+    off = (points[:, 1] >= 90) & (points[:, 1] < 130)
+    given = truth + np.where(off, 15.0, 0.0)
+    path = disparity_path(*pair, points, given)
+    at = path.index
+    assert np.abs(path.disparity - truth[at]).max() < 0.5
+    assert np.all(path.cost <= path.cost_at(given[at]) + 1e-9)
+    adopted, taken = adopt_path(points, given, path)
+    assert taken[off].sum() >= 0.4 * off.sum() and not taken[~off & (np.abs(points[:, 1] - 110) > 25)].any()
+    inner = (points[:, 1] >= 92) & (points[:, 1] < 128)  # a step: the samples are 2 px apart
+    assert np.abs(adopted - truth)[inner].max() < 0.5
+    # where the given disparity was right it stays as it was
+    far = np.abs(points[:, 1] - 110) > 25
+    np.testing.assert_array_equal(adopted[far], given[far])
+
+
+def test_the_disparity_path_does_not_wander_where_the_strips_see_no_thread():
+    from suturekit.plugins.matchers.photometric import adopt_path, disparity_path
+
+    rng = np.random.default_rng(3)
+    left = (rng.random((HEIGHT, WIDTH)) * 255).astype(np.uint8)
+    right = (rng.random((HEIGHT, WIDTH)) * 255).astype(np.uint8)  # unrelated: nothing matches
+    points = left_points()
+    given = true_disparity(points[:, 1])
+    path = disparity_path(left, right, points, given)
+    assert np.median(path.cost) > 0.8  # unrelated strips differ by about their energy and more
+    adopted, taken = adopt_path(points, given, path)
+    assert taken.mean() < 0.2
+
+
+def test_the_cheapest_path_trades_the_costs_against_changes():
+    from suturekit.plugins.matchers.photometric import _cheapest_path
+
+    costs = np.ones((6, 5))
+    costs[np.arange(6), [1, 1, 4, 1, 1, 1]] = 0.0  # one sample's minimum far off
+    np.testing.assert_array_equal(_cheapest_path(costs, 0.5), [1, 1, 1, 1, 1, 1])  # a jump costs 3
+    np.testing.assert_array_equal(_cheapest_path(costs, 0.1), [1, 1, 4, 1, 1, 1])  # 0.6: cheaper
+
+
+def test_the_disparity_path_rejects_too_few_points():
+    from suturekit.plugins.matchers.photometric import disparity_path
+
+    with pytest.raises(ValueError, match="at least 2"):
+        disparity_path(np.zeros((9, 9)), np.zeros((9, 9)), np.zeros((1, 2)), np.zeros(1))
+
+
+def test_the_interpolated_matcher_takes_the_path_with_photometric_path(pair):
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    wander = np.where((points[:, 1] >= 90) & (points[:, 1] < 130), 15.0 * np.sin(np.pi * (points[:, 1] - 90) / 40.0), 0.0)
+    right_trace = np.column_stack([points[:, 0] - truth - wander, points[:, 1]])
+    inputs = {"centerline": {"left": points, "right": right_trace},
+              "image": {"left": pair[0], "right": pair[1]}}
+    ctx = StageContext(stage="match", view=None, rng=np.random.default_rng(0))
+    errors = {}
+    for on in (False, True):
+        out = Interpolated(Interpolated.Params(photometric=True, photometric_path=on)).run(inputs, ctx)
+        disparity = out["left"][:, 0] - out["right"][:, 0]
+        errors[on] = np.abs(disparity - true_disparity(out["left"][:, 1])).max()
+    assert errors[False] > 5.0
+    assert errors[True] < 0.5
+
+
+def test_the_cheapest_path_is_the_viterbi_optimum():
+    from suturekit.plugins.matchers.photometric import _cheapest_path
+
+    def optimum(costs, change):  # every transition weighed: O(K^2) per row
+        total = costs[0].copy()
+        jump = change * np.abs(np.arange(costs.shape[1])[:, None] - np.arange(costs.shape[1])[None, :])
+        for row in costs[1:]:
+            total = (total[None, :] + jump).min(axis=1) + row
+        return total.min()
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        n, k = rng.integers(2, 30), rng.integers(2, 40)
+        costs, change = rng.random((n, k)), 0.5 * rng.random()
+        path = _cheapest_path(costs, change)
+        assert path.shape == (n,) and path.min() >= 0 and path.max() < k
+        spent = costs[np.arange(n), path].sum() + change * np.abs(np.diff(path)).sum()
+        assert spent == pytest.approx(optimum(costs, change), abs=1e-9)
+
+
+def test_repair_disparity_looks_only_round_the_suspect_stretch(pair, monkeypatch):
+    from suturekit.plugins.matchers import photometric
+
+    points = left_points()
+    truth = true_disparity(points[:, 1])
+    off = (points[:, 1] >= 90) & (points[:, 1] < 130)
+    given = truth + np.where(off, 15.0, 0.0)
+    looked_at = []
+    real = photometric.disparity_path
+
+    def spy(left, right, pts, disparity, **kw):
+        looked_at.append(len(pts))
+        return real(left, right, pts, disparity, **kw)
+
+    monkeypatch.setattr(photometric, "disparity_path", spy)
+    repaired, adopted = photometric.repair_disparity(*pair, points, given)
+    assert looked_at and max(looked_at) < len(points)  # a stretch round the suspect samples, not the whole thread
+    inner = (points[:, 1] >= 92) & (points[:, 1] < 128)
+    assert np.abs(repaired - truth)[inner].max() < 0.5
+    assert adopted[off].any() and not adopted[np.abs(points[:, 1] - 110) > 25].any()
+    far = np.abs(points[:, 1] - 110) > 25
+    np.testing.assert_array_equal(repaired[far], given[far])
+
+
+def test_repair_disparity_computes_no_path_where_every_strip_matches(pair, monkeypatch):
+    from suturekit.plugins.matchers import photometric
+
+    def fail(*args, **kwargs):
+        raise AssertionError("no stretch should need the path")
+
+    monkeypatch.setattr(photometric, "disparity_path", fail)
+    points = left_points()
+    given = true_disparity(points[:, 1]) + 0.3 * np.sin(points[:, 1] / 15.0)  # tracing noise only
+    repaired, adopted = photometric.repair_disparity(*pair, points, given)
+    np.testing.assert_array_equal(repaired, given)
+    assert not adopted.any()
