@@ -56,6 +56,47 @@ def _tangents(points: np.ndarray, chord: int = 3) -> np.ndarray:
     return tangent / norm[:, None]
 
 
+def sample_index(arc: np.ndarray, spacing_px: float) -> np.ndarray:
+    """The indices of the points about ``spacing_px`` apart along a polyline of arc lengths
+    ``arc`` (increasing), its last point included: where the strips are compared."""
+    return np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+
+
+def _strips(centres: np.ndarray, tangent: np.ndarray, along_px: float, across_px: float, across_step_px: float = 1.0) -> np.ndarray:
+    """The sample points of the strip round each of ``centres`` (N, 2; ``tangent`` (N, 2) unit,
+    along the thread): 1 px apart along it within ``along_px`` either way, ``across_step_px``
+    apart across it within ``across_px``; (N, P, 2) float32."""
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    along = np.arange(-along_px, along_px + 1e-9, 1.0)
+    across = np.arange(-across_px, across_px + 1e-9, across_step_px)
+    a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
+    return (centres[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
+
+
+def _zero_mean_ssd(candidate: np.ndarray, reference: np.ndarray, energy: np.ndarray) -> np.ndarray:
+    """sum (c - mean c - r)^2 over each strip's P samples and C channels, for ``candidate``
+    (N, K, P, C) against ``reference`` (N, P, C, zero mean, ``energy`` its sum of squares), as
+    sum c^2 - (sum c)^2 / P - 2 sum c r + sum r^2: no temporaries of the samples' size (N, K)."""
+    size = candidate.shape[2]
+    cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
+    cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
+    cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
+    cost += energy[:, None]
+    return cost
+
+
+def _parabola(cost: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The parabola through each row's costs at ``at`` and its two neighbours (``at`` kept off
+    the ends): (the middle index, the minimum's offset from it in steps, within half a step, and
+    the curvature)."""
+    rows = np.arange(len(cost))
+    i = np.clip(at, 1, cost.shape[1] - 2)
+    c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
+    curvature = c0 - 2 * c1 + c2
+    offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+    return i, offset, curvature
+
+
 def _mean_over_patch(values: np.ndarray) -> np.ndarray:
     """``values.mean(axis=2, keepdims=True)`` of (N, K, P[, C]) float32 samples, bit for bit: the
     sum in the order numpy takes it for this layout (p = 0, 1, ... in turn, the reduced axis not
@@ -114,13 +155,9 @@ def refine_disparity(
     arc = arc_length(all_points)
     # measured every ``spacing_px`` along the arc (the patches overlap; the correction between
     # them is interpolated)
-    at = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    at = sample_index(arc, spacing_px)
     points, given, tangent = all_points[at], all_given[at], _tangents(all_points)[at]
-    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-    along = np.arange(-along_px, along_px + 1e-9, 1.0)
-    across = np.arange(-across_px, across_px + 1e-9, across_step_px)
-    a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
-    patch = (points[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
+    patch = _strips(points, tangent, along_px, across_px, across_step_px)
     narrow = np.arange(-search_px, search_px + step_px / 2, step_px)
     wide = wide_search_px is not None and wide_search_px > search_px
     reach = wide_search_px if wide else search_px
@@ -187,12 +224,8 @@ def _least_cost(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     of the middle of the three samples a parabola goes through (kept off the ends), the
     parabola's minimum as an offset from it in steps (within half a step), and whether the least
     cost is a strict minimum inside the search."""
-    rows = np.arange(len(cost))
     best = np.argmin(cost, axis=1)
-    i = np.clip(best, 1, cost.shape[1] - 2)
-    c0, c1, c2 = cost[rows, i - 1], cost[rows, i], cost[rows, i + 1]
-    curvature = c0 - 2 * c1 + c2
-    offset = np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5)
+    i, offset, curvature = _parabola(cost, best)
     return best, i, offset, (best > 0) & (best < cost.shape[1] - 1) & (curvature > 0)
 
 
@@ -305,13 +338,7 @@ def refine_along_rows(
         moved = np.repeat(local[:, None], len(shifts), axis=1)
         moved[..., 0] -= (offsets[:, None, :] + shifts[None, :, None]).astype(np.float32)
         candidate = sample_cubic(right_crop, moved).reshape(len(centres), len(shifts), size, -1)  # (N, K, P, C)
-        # the zero-mean squared difference, sum (c - mean c - r)^2 over the patch and channels,
-        # as sum c^2 - (sum c)^2 / P - 2 sum c r + sum r^2 (r has zero mean): no temporaries
-        # of the samples' size
-        cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
-        cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
-        cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
-        cost += energy[:, None]
+        cost = _zero_mean_ssd(candidate, reference, energy)
         best, i, offset, strict = _least_cost(cost)
         found = shifts[i] + offset * step_px
         ok = strict & (cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor))
@@ -398,7 +425,7 @@ def disparity_path(
     if len(points) != len(given) or len(points) < 2:
         raise ValueError(f"need at least 2 points with one disparity each, got {len(points)} and {len(given)}")
     arc = arc_length(points)
-    index = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    index = sample_index(arc, spacing_px)
     centres, tangent = points[index], _tangents(points)[index]
     finite = given[np.isfinite(given)]
     lo = np.floor(np.percentile(finite, 5) - margin_px)
@@ -410,12 +437,9 @@ def disparity_path(
     costs = strip_costs(left_image, right_image, centres, tangent, np.broadcast_to(shifts, (len(index), len(shifts))),
                         along_px=along_px, across_px=across_px, chunk=chunk)
     chosen = _cheapest_path(costs, change_cost * step_px)
-    rows = np.arange(len(index))
-    i = np.clip(chosen, 1, len(shifts) - 2)
-    c0, c1, c2 = costs[rows, i - 1], costs[rows, i], costs[rows, i + 1]
-    curvature = c0 - 2 * c1 + c2
-    offset = np.where((chosen == i) & (curvature > 0), np.clip(0.5 * (c0 - c2) / np.where(curvature > 0, curvature, 1.0), -0.5, 0.5), 0.0)
-    return DisparityPath(index, shifts[chosen] + np.where(chosen == i, offset, 0.0) * step_px, costs[rows, chosen], shifts, costs)
+    i, offset, curvature = _parabola(costs, chosen)
+    offset = np.where((chosen == i) & (curvature > 0), offset, 0.0)  # none at the volume's edges
+    return DisparityPath(index, shifts[chosen] + offset * step_px, costs[np.arange(len(index)), chosen], shifts, costs)
 
 
 def strip_costs(
@@ -429,11 +453,7 @@ def strip_costs(
     divided by the left strip's own energy, so 0 alike and about 1-2 unrelated (N, K)."""
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     shifts = np.asarray(shifts, dtype=np.float64).reshape(len(centres), -1)
-    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-    along = np.arange(-along_px, along_px + 1e-9, 1.0)
-    across = np.arange(-across_px, across_px + 1e-9, 1.0)
-    a, b = (g.ravel() for g in np.meshgrid(along, across, indexing="ij"))
-    patch = (centres[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
+    patch = _strips(centres, tangent, along_px, across_px)
     x0 = int(max(np.floor(patch[..., 0].min() - max(shifts.max(), 0.0)) - 3, 0))
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
     x1 = int(np.ceil(patch[..., 0].max() - min(shifts.min(), 0.0)) + 4)
@@ -452,11 +472,7 @@ def strip_costs(
         moved = np.repeat(patch[:, None], part.shape[1], axis=1)
         moved[..., 0] -= part[:, :, None]
         candidate = sample_cubic(right_crop, moved).reshape(len(centres), part.shape[1], size, -1)
-        cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
-        cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
-        cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
-        cost += energy[:, None]
-        costs[:, k0:k0 + chunk] = cost * scale[:, None]
+        costs[:, k0:k0 + chunk] = _zero_mean_ssd(candidate, reference, energy) * scale[:, None]
     return costs
 
 
@@ -573,7 +589,7 @@ def repair_disparity(
     if len(points) < 3 or len(points) != len(out):
         return out, adopted
     arc = arc_length(points)
-    index = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], spacing_px)), [len(arc) - 1]]))
+    index = sample_index(arc, spacing_px)
     now = strip_costs(left_image, right_image, points[index], _tangents(points)[index], out[index][:, None],
                       along_px=along_px, across_px=across_px)[:, 0]
     suspect = index[now > max(suspect_cost, suspect_ratio * float(np.median(now)))]
