@@ -403,7 +403,7 @@ def disparity_path(
     spacing_px: float = 2.0,
     margin_px: float = 24.0,
     step_px: float = 1.0,
-    change_cost: float = 0.05,
+    change_cost: float = 0.15,
     max_shifts: int = 241,
     chunk: int = 16,
 ) -> DisparityPath:
