@@ -463,6 +463,7 @@ class InterpolatedParams(Params):
     photometric_path_px: float = Field(2.0, gt=0, le=50, description="with photometric_path: the path's disparity replaces the measured one only where they differ by more than this (px)")
     photometric_path_ratio: float = Field(0.8, gt=0, le=1, description="with photometric_path: and where its difference is at most this fraction of the measured disparity's")
     photometric_path_max_cost: float = Field(0.6, gt=0, description="with photometric_path: and where the path's normalised difference is at most this (the strips match; unrelated ones differ by about 1 to 2)")
+    photometric_path_rows_ratio: float | None = Field(0.5, gt=0, le=1, description="with photometric_path: a stretch that runs along the rows all through (fewer than two samples where |dy/ds| reaches photometric_min_slope) is taken where the path's mean difference over it is at most this fraction of the measured disparity's (stricter than photometric_path_ratio: there a shift mostly slides the strip along the thread); None: such stretches are left as measured")
     photometric_path_change: float = Field(0.15, gt=0, le=10, description="with photometric_path: the path's cost per pixel of disparity change between neighbours 2 px apart, against normalised differences (0 alike, about 1 unrelated); it keeps the path from wandering where the strips see no thread")
     photometric_refill: bool = Field(True, description="with photometric: across a stretch along the rows (no measurement) the disparity is interpolated anew from the measured ones on either side (`refill_gaps`), not the row matches' interpolation shifted by the correction at its edges")
     photometric_min_slope: float = Field(0.3, ge=0, lt=1, description="with photometric: measured only where the thread's |dy/ds| reaches this (along the rows a row shift slides the patch along the thread); elsewhere the correction is interpolated")
@@ -527,7 +528,7 @@ class Interpolated(Matcher):
                     images["left"], images["right"], result.left, disparity,
                     along_px=p.photometric_along_px, across_px=p.photometric_across_px, change_cost=p.photometric_path_change,
                     min_px=p.photometric_path_px, ratio=p.photometric_path_ratio, max_cost=p.photometric_path_max_cost,
-                    min_slope=p.photometric_min_slope,
+                    min_slope=p.photometric_min_slope, rows_ratio=p.photometric_path_rows_ratio,
                 )
                 ctx.log("photometric_path", result.left[adopted])
             right = np.column_stack([result.left[:, 0] - disparity, result.left[:, 1]])

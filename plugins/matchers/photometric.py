@@ -510,6 +510,7 @@ def _cheapest_path(costs: np.ndarray, change: float) -> np.ndarray:
 def adopt_path(
     left_points: np.ndarray, disparity: np.ndarray, path: DisparityPath, *, min_px: float = 2.0, ratio: float = 0.8,
     max_cost: float = 0.6, min_slope: float = 0.3, near_px: float = 0.5, max_change: float = 2.0,
+    rows_ratio: float | None = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``disparity`` (one per left point) with ``path``'s taken over whole stretches where the
     two part: runs of samples more than ``near_px`` apart that somewhere part by more than
@@ -518,11 +519,16 @@ def adopt_path(
     minima there wander along it; at least two such samples), the path's mean difference
     (`DisparityPath.cost_at`) is at most ``ratio`` times that of ``disparity`` and at most
     ``max_cost`` (the strips match: unrelated ones differ by about 1 to 2, and the least of many
-    such differences is still well above that), and where the path's disparity changes by at
-    most ``max_change`` px per px of arc along the run and into its neighbours (faster, it
-    jumped to some other stripe of the surface that matched better for a few samples: the
-    thread's depth does not). A whole run, so that the disparity does not
-    jump where a test passes at one sample and fails at the next (a jump is a spike in depth).
+    such differences is still well above that). A run with fewer than two such samples (the
+    thread runs along the rows all through it; at least three samples) is weighed over all its
+    samples, against the stricter ``rows_ratio`` (None: such runs are left as they are): there
+    the path follows the anchors on either side and the strips' faint bends, and a disparity
+    that rose away from both is told by its strips matching far worse. And only where the
+    path's disparity changes by at most ``max_change`` px per px of arc along the run and into
+    its neighbours (faster, it jumped to some other stripe of the surface that matched better
+    for a few samples: the thread's depth does not). A whole run, so that the disparity does
+    not jump where a test passes at one sample and fails at the next (a jump is a spike in
+    depth).
     Between samples the change is interpolated along the arc. Returns (disparity, adopted):
     ``adopted`` marks the points nearest the samples taken."""
     points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
@@ -540,10 +546,13 @@ def adopt_path(
     for lo, hi in zip(parted[::2], parted[1::2]):  # runs [lo, hi)
         run = slice(lo, hi)
         looked = steep[run]
+        bar = ratio
+        if looked.sum() < 2 and rows_ratio is not None and hi - lo >= 3:
+            looked, bar = np.ones(hi - lo, dtype=bool), rows_ratio  # a stretch along the rows: all its samples
         if apart[run].max() <= min_px or looked.sum() < 2 or rate[max(lo - 1, 0):hi].max(initial=0.0) > max_change:
             continue
         mean_path, mean_given = path_cost[run][looked].mean(), given_cost[run][looked].mean()
-        take[run] = mean_path <= max_cost and mean_path <= ratio * mean_given
+        take[run] = mean_path <= max_cost and mean_path <= bar * mean_given
     if not take.any():
         return current.copy(), adopted
     adopted[path.index[take]] = True
@@ -568,6 +577,7 @@ def repair_disparity(
     suspect_cost: float = 0.6,
     suspect_ratio: float = 4.0,
     reach_px: float = 60.0,
+    rows_ratio: float | None = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``disparity`` (one per left point, tip to end) repaired where it has left the thread:
     `disparity_path` and `adopt_path` over the stretches that need a look.
@@ -610,5 +620,5 @@ def repair_disparity(
         path = disparity_path(left_image, right_image, points[lo:hi], out[lo:hi], along_px=along_px, across_px=across_px,
                               spacing_px=spacing_px, change_cost=change_cost)
         out[lo:hi], adopted[lo:hi] = adopt_path(points[lo:hi], out[lo:hi], path, min_px=min_px, ratio=ratio,
-                                                 max_cost=max_cost, min_slope=min_slope)
+                                                 max_cost=max_cost, min_slope=min_slope, rows_ratio=rows_ratio)
     return out, adopted

@@ -416,3 +416,19 @@ def test_repair_disparity_computes_no_path_where_every_strip_matches(pair, monke
     repaired, adopted = photometric.repair_disparity(*pair, points, given)
     np.testing.assert_array_equal(repaired, given)
     assert not adopted.any()
+
+
+def test_a_stretch_along_the_rows_takes_the_path_only_with_rows_ratio():
+    from suturekit.plugins.matchers.photometric import adopt_path, disparity_path
+
+    # a bump of 5 px in disparity along the rows, given as the straight line across it
+    images, points, truth, given, _ = along_rows_case(bend=4.0)
+    path = disparity_path(*images, points, given)
+    inside = (points[:, 0] > 100) & (points[:, 0] < 220)
+    assert np.abs(given - truth)[inside].max() > 4.5
+    taken, adopted = adopt_path(points, given, path, rows_ratio=0.5)
+    assert adopted[inside].any()
+    assert np.abs(taken - truth)[inside].max() < 2.0 and np.abs(taken - truth)[inside].mean() < 0.5
+    left_alone, none = adopt_path(points, given, path, rows_ratio=None)  # no sample there is steep
+    assert not none.any()
+    np.testing.assert_array_equal(left_alone, given)
