@@ -521,8 +521,9 @@ def adopt_path(
     ``max_cost`` (the strips match: unrelated ones differ by about 1 to 2, and the least of many
     such differences is still well above that). A run with fewer than two such samples (the
     thread runs along the rows all through it; at least three samples) is weighed over all its
-    samples, against the stricter ``rows_ratio`` (None: such runs are left as they are): there
-    the path follows the anchors on either side and the strips' faint bends, and a disparity
+    samples, against the stricter ``rows_ratio`` (None: such runs are left as they are), unless
+    it spans all the samples (nothing ties the path to the given disparity): there the path
+    follows the anchors beside it and the strips' faint bends, and a disparity
     that rose away from both is told by its strips matching far worse. And only where the
     path's disparity changes by at most ``max_change`` px per px of arc along the run and into
     its neighbours (faster, it jumped to some other stripe of the surface that matched better
@@ -547,7 +548,7 @@ def adopt_path(
         run = slice(lo, hi)
         looked = steep[run]
         bar = ratio
-        if looked.sum() < 2 and rows_ratio is not None and hi - lo >= 3:
+        if looked.sum() < 2 and rows_ratio is not None and hi - lo >= 3 and (lo > 0 or hi < len(at)):
             looked, bar = np.ones(hi - lo, dtype=bool), rows_ratio  # a stretch along the rows: all its samples
         if apart[run].max() <= min_px or looked.sum() < 2 or rate[max(lo - 1, 0):hi].max(initial=0.0) > max_change:
             continue
