@@ -370,13 +370,17 @@ class DisparityPath:
     """`disparity_path`'s answer at its sample points (every ``spacing_px`` of the left arc):
     ``index`` the left points sampled, ``disparity`` the path's, ``cost`` the difference there
     (normalised: 0 alike, about 2 unrelated), and the cost volume ``costs`` (samples x
-    ``shifts``) it was found in, so that other disparities can be weighed (`cost_at`)."""
+    ``shifts``) it was found in, so that other disparities can be weighed (`cost_at`); ``arc``
+    the arc length at every left point and ``tangent`` the thread's direction at the samples,
+    for `adopt_path`."""
 
     index: np.ndarray
     disparity: np.ndarray
     cost: np.ndarray
     shifts: np.ndarray
     costs: np.ndarray
+    arc: np.ndarray
+    tangent: np.ndarray
 
     def cost_at(self, disparity: np.ndarray) -> np.ndarray:
         """The normalised difference at each sample for the given disparities (linear between
@@ -439,7 +443,8 @@ def disparity_path(
     chosen = _cheapest_path(costs, change_cost * step_px)
     i, offset, curvature = _parabola(costs, chosen)
     offset = np.where((chosen == i) & (curvature > 0), offset, 0.0)  # none at the volume's edges
-    return DisparityPath(index, shifts[chosen] + offset * step_px, costs[np.arange(len(index)), chosen], shifts, costs)
+    return DisparityPath(index, shifts[chosen] + offset * step_px, costs[np.arange(len(index)), chosen], shifts, costs,
+                         arc, tangent)
 
 
 def strip_costs(
@@ -534,13 +539,15 @@ def adopt_path(
     ``adopted`` marks the points nearest the samples taken."""
     points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     current = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    if len(path.arc) != len(points):
+        raise ValueError(f"the path was found along {len(path.arc)} points, not these {len(points)}")
     adopted = np.zeros(len(current), dtype=bool)
     at = current[path.index]
     apart = np.abs(path.disparity - at)
-    steep = np.abs(_tangents(points)[path.index, 1]) >= min_slope
+    steep = np.abs(path.tangent[:, 1]) >= min_slope
     path_cost, given_cost = path.cost, path.cost_at(at)
     take = np.zeros(len(at), dtype=bool)
-    arc = arc_length(points)
+    arc = path.arc
     sample_arc = arc[path.index]
     rate = np.abs(np.diff(path.disparity)) / np.maximum(np.diff(sample_arc), 1e-9)  # between samples i, i + 1
     parted = np.flatnonzero(np.diff(np.concatenate([[0], (apart > near_px).astype(np.int8), [0]])))

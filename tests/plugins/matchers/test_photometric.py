@@ -432,3 +432,13 @@ def test_a_stretch_along_the_rows_takes_the_path_only_with_rows_ratio():
     left_alone, none = adopt_path(points, given, path, rows_ratio=None)  # no sample there is steep
     assert not none.any()
     np.testing.assert_array_equal(left_alone, given)
+
+
+def test_adopt_path_rejects_a_path_found_along_other_points(pair):
+    from suturekit.plugins.matchers.photometric import adopt_path, disparity_path
+
+    points = left_points()
+    given = true_disparity(points[:, 1])
+    path = disparity_path(*pair, points, given)
+    with pytest.raises(ValueError, match="points"):
+        adopt_path(points[:-5], given[:-5], path)
