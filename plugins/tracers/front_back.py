@@ -145,7 +145,12 @@ def trace_front_back(
     )
     end = end_in_roi(time, candidates, turning, p.roi_size_px)
     if end is None:
-        raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
+        # nothing in the RoI passes the end's tests (the walk turned on a faint stretch, its
+        # response below on_level, or crossed slowly): p_turn itself, the paper's estimate before
+        # the refinement, is the first end, and the other candidates below are weighed against it
+        if not np.isfinite(time[turning[1], turning[0]]):
+            raise ReconstructionError(f"no thread pixel within the {p.roi_size_px} px region around the turning point {turning}")
+        end = turning
     far_params = GeodesicParams(on_level=p.on_level, fade_relays=p.fade_relays, fade_floor=p.fade_floor)
     far = thread_end(time, response, mask, thread, far_params) if p.extend or p.candidates else None
     if p.extend:

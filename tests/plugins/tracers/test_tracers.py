@@ -68,6 +68,16 @@ def test_front_back_turning_point_is_near_the_end(u_scene):
     assert len(trace.contour) > 0.9 * polyline_length(curve)
 
 
+def test_front_back_goes_on_from_the_turning_point_when_its_region_has_no_end(u_scene, monkeypatch):
+    """No pixel of the RoI passing the end's tests (a walk that turned on a faint stretch) was a
+    failure; now p_turn is the first end and the other candidates are weighed against it."""
+    curve, time, response, mask = u_scene
+    monkeypatch.setattr(front_back_module, "end_in_roi", lambda *args, **kwargs: None)
+    trace = TRACE_FUNCTIONS["front-back"](time, response, mask, curve[0])
+    assert np.hypot(*(trace.end - curve[-1])) < 2.0, trace.end
+    assert abs(polyline_length(trace.centerline) - polyline_length(curve)) < 3.0
+
+
 def test_geodesic_turning_point_is_its_end(u_scene):
     curve, time, response, mask = u_scene
     trace = TRACE_FUNCTIONS["geodesic"](time, response, mask, curve[0])
