@@ -126,11 +126,12 @@ def thread_extent(
 # there.
 
 
-def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step: float = 0.5) -> np.ndarray:
+def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step: float = 0.5, *, sides: bool = False) -> np.ndarray:
     """The image's contrast at each polyline point (N, C): its colour on the axis (the mean over
     |offset| ≤ 0.5 px along the normal) less the local background's (the mean of two bands along
     the normal, from 2·``halfwidth`` + 2 to 2·``halfwidth`` + 6 px out on either side). A grey
-    image gives one channel."""
+    image gives one channel. With ``sides``, the contrast against each band on its own
+    (N, 2, C): a line stands out from both, the edge of a region from one only."""
     points = np.asarray(points, dtype=np.float64)
     image = np.asarray(image, dtype=np.float32)
     if image.ndim == 2:
@@ -144,6 +145,9 @@ def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step
     band = np.abs(offsets) >= inner
     profile = sample_cubic(image, points[:, None, :] + offsets[None, :, None] * normals[:, None, :])
     profile = profile.reshape(len(points), len(offsets), -1).astype(np.float64)
+    if sides:
+        axis = profile[:, core].mean(axis=1)
+        return np.stack([axis - profile[:, offsets <= -inner].mean(axis=1), axis - profile[:, offsets >= inner].mean(axis=1)], axis=1)
     return profile[:, core].mean(axis=1) - profile[:, band].mean(axis=1)
 
 
@@ -158,6 +162,7 @@ def appearance_extent(
     min_before: float = 0.85,
     min_consistency: float = 0.85,
     reference: float = 0.8,
+    two_sided: bool = False,
 ) -> int | None:
     """The index of the last centreline point before a final stretch that no longer looks like
     the thread, or None when the centreline ends on thread.
@@ -169,7 +174,11 @@ def appearance_extent(
     ``min_before`` (a step down from the thread's contrast, not a thread that fades). A thread
     whose contrast is not one colour direction along it (fewer than ``min_consistency`` of its
     reference points within 37° of it: a dark scene, a thread over changing ground) is left
-    alone."""
+    alone. With ``two_sided`` the final run is of points whose lesser match against each side's
+    band alone (`contrast_along` with ``sides``) is below ``level``: a trace that ran on along
+    the edge of a fat band or a highlight matches the thread's contrast from one side only (on
+    the side of the band it does not stand out at all), where the two bands' mean may still
+    match by half; the stretch before it is weighed on both bands together as without."""
     points = np.asarray(centerline, dtype=np.float64)
     n = len(points)
     if level <= 0 or n < run_px + before_px:
@@ -186,6 +195,11 @@ def appearance_extent(
         return None
     match = contrast @ typical / norm2
     low = match < level
+    if two_sided:
+        # against each side's band on its own: the edge of a region (a fat band, a highlight)
+        # that a trace ran on along matches the thread's contrast on one side only (the stretch
+        # before it is still weighed on both bands: a thread may pass a highlight on one side)
+        low = np.min(contrast_along(points, image, halfwidth, sides=True) @ typical / norm2, axis=1) < level
     start = n
     while start > 0 and low[start - 1]:
         start -= 1

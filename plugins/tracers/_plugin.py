@@ -166,7 +166,8 @@ def appearance_cut(
         if len(line) < 3:
             return {}
         halfwidth = thread_halfwidth(line, v.response)
-        last = appearance_extent(line, v.image, halfwidth=halfwidth, level=params.appearance_level)
+        last = appearance_extent(line, v.image, halfwidth=halfwidth, level=params.appearance_level,
+                                 two_sided=params.appearance_two_sided, reference=params.appearance_reference)
         if last is None:
             return {}
         arc = polyline_length(line[: last + 1]) - params.appearance_inset * halfwidth

@@ -66,6 +66,63 @@ def test_appearance_extent_keeps_a_whole_thread_a_short_faint_end_and_a_gradual_
     assert appearance_extent(path, image.astype(np.uint8), halfwidth=1.5) is None
 
 
+EDGE_TISSUE = np.array([120.0, 90.0, 80.0])
+# a pale band (fat) whose colour lies 1.4 times the thread's contrast on the other side of the tissue
+EDGE_BAND = EDGE_TISSUE - 1.4 * (THREAD - EDGE_TISSUE)
+# one whose two-band contrast is also turned off the thread's colour direction (by 47°)
+EDGE_BAND_TURNED = EDGE_BAND + 2 * np.array([-22.5, 60.0, 0.0])
+
+
+def edge_past_the_end(band: np.ndarray = EDGE_BAND):
+    """A thread along y = 30 that ends at x = 90, and past it, 3 px aside, the edge of a pale band
+    that fills y < 27 for x > 90: a trace run on along y = 30 has tissue on its axis and on one
+    side, and the band on the other side only."""
+    image = np.tile(EDGE_TISSUE, SHAPE + (1,))
+    weight = ridge_response(SHAPE, line([10.0, 30.0], [90.0, 30.0]), 1.2)[..., None]
+    image = image + weight * (THREAD - EDGE_TISSUE)
+    y, x = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]
+    image[(x > 90) & (y < 27)] = band
+    return np.clip(image, 0, 255).round().astype(np.uint8), line([10.0, 30.0], [150.0, 30.0])
+
+
+def test_contrast_against_each_side_tells_a_line_from_an_edge():
+    path = line([20.0, 30.0], [140.0, 30.0])
+    image = painted(SHAPE, [(path, 1.0)])
+    sides = contrast_along(path, image, halfwidth=1.5, sides=True)
+    assert sides.shape == (len(path), 2, 3)
+    # a line stands out from both sides alike, and the two sides' mean is the two bands' contrast
+    assert np.allclose(sides[10:-10, 0], sides[10:-10, 1], atol=1.0)
+    assert np.allclose(sides.mean(axis=1), contrast_along(path, image, halfwidth=1.5), atol=1e-9)
+    image, _ = edge_past_the_end()
+    edge = contrast_along(line([100.0, 30.0], [140.0, 30.0]), image, halfwidth=1.5, sides=True)
+    # along the edge: no contrast against one side (tissue), all of it against the band's
+    assert np.abs(edge[5:-5]).sum(axis=2).min(axis=1).max() < 3.0
+    assert np.abs(edge[5:-5]).sum(axis=2).max(axis=1).min() > 100.0
+
+
+def test_appearance_extent_two_sided_cuts_a_run_along_an_edge():
+    image, path = edge_past_the_end()
+    typical = contrast_along(path[:70], image, halfwidth=1.5).mean(axis=0)
+    two_bands = contrast_along(path[95:135], image, halfwidth=1.5) @ typical / (typical @ typical)
+    assert two_bands.min() > 0.6  # the two bands' mean matches the thread's: the cut at 0.6 keeps it
+    assert appearance_extent(path, image, halfwidth=1.5, level=0.6) is None
+    last = appearance_extent(path, image, halfwidth=1.5, level=0.6, two_sided=True, reference=0.5)
+    assert last is not None and abs(path[last, 0] - 90.0) <= 4.0
+    # a whole thread on plain tissue is kept with the two-sided contrast as well
+    whole = line([10.0, 30.0], [140.0, 30.0])
+    assert appearance_extent(whole, painted(SHAPE, [(whole, 1.0)]), halfwidth=1.5, two_sided=True, reference=0.5) is None
+
+
+def test_a_long_run_past_the_end_needs_the_shorter_reference():
+    """Past the end for 60 of 140 px, along an edge whose contrast is off the thread's colour: read
+    over the first 80 % of the line, the thread's own contrast is not one colour direction (28 %
+    of those points lie past the end) and nothing is cut; over the first half it is, and the run
+    is cut."""
+    image, path = edge_past_the_end(EDGE_BAND_TURNED)
+    assert appearance_extent(path, image, halfwidth=1.5, two_sided=True, reference=0.8) is None
+    assert appearance_extent(path, image, halfwidth=1.5, two_sided=True, reference=0.5) is not None
+
+
 def test_cut_at_arc_interpolates_the_last_point():
     square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     cut = cut_at_arc(square, 14.0)
