@@ -305,7 +305,7 @@ def match_interpolated(
     max_disparity_slope: float = 1.0,
     anchor_ends: bool = True,
     end_row_tolerance_px: float = 3.0,
-    max_extrapolation_px: float = 30.0,
+    max_extrapolation_px: float = 90.0,
     interpolation_error_px: float = 1.0,
     max_right_offset_px: float | None = 3.0,
     outlier_window: int = 12,
@@ -440,7 +440,7 @@ class InterpolatedParams(Params):
         1.0, gt=0, description="the typical error of an interpolated disparity (px): how far grazing row crossings may pull it, against their own noise"
     )
     max_extrapolation_px: float = Field(
-        30.0, ge=0, description="interpolated disparities reach at most this far (arc pixels) beyond the first and last known ones"
+        90.0, ge=0, description="interpolated disparities reach at most this far (arc pixels) beyond the first and last known ones (a thread that ends along the rows has no row match over its last tens of px; 90, measured on the tuning scenes: 30 dropped 55 px of a sound end there; max_right_offset_px keeps an overshoot of one view out)"
     )
     max_right_offset_px: float | None = Field(
         3.0, gt=0, description="an interpolated disparity must put its right point within this many px of the right centreline (a left trace that runs on past the right one's end has no partner there); None: not checked"

@@ -270,9 +270,31 @@ def test_interpolated_drops_a_left_overshoot_that_the_right_view_does_not_see():
     m = match_interpolated(long_left, right)
     assert m.left[-1, 1] <= left[-1, 1] + 3.0
     assert arc_length(m.left)[-1] <= arc_length(left)[-1] + 3.0
-    # Without the check the overshoot is extrapolated (max_extrapolation_px = 30 of it).
+    # Without the check the overshoot is extrapolated (all of it: max_extrapolation_px is 90).
     unchecked = match_interpolated(long_left, right, max_right_offset_px=None)
     assert arc_length(unchecked.left)[-1] > arc_length(left)[-1] + 25.0
+
+
+def test_interpolated_keeps_a_sound_end_that_runs_along_the_rows():
+    # The thread comes down the rows, then bends and runs along row 400 for its last 80 px (as a
+    # thread lying on the tissue does): no row match there, the disparity is carried on from the
+    # last one, as far as max_extrapolation_px; both views show the whole stretch, and the right
+    # one's trace runs on past the end, up off the row (so the two ends do not pair).
+    def y(u):
+        return np.where(u < 0.7, 100 + 300 * np.sin(0.5 * np.pi * u / 0.7), 400.0)
+
+    def x(u):
+        return np.where(u < 0.7, 600 + 60 * u, 642 + 80 * (u - 0.7) / 0.3)
+
+    left, right, _ = rectified_pair(x=x, y=y, d=lambda u: 300 + 0 * u)
+    right = np.vstack([right, right[-1] + np.arange(1, 21)[:, None] * np.array([0.7071, -0.7071])])
+    along = int((np.abs(np.gradient(left[:, 1])) < 0.05).sum())
+    assert along >= 75
+    kept = match_interpolated(left, right)
+    assert arc_length(kept.left)[-1] >= arc_length(left)[-1] - 3.0
+    assert np.allclose(kept.left[:, 0] - kept.right[:, 0], 300.0, atol=0.5)
+    short = match_interpolated(left, right, max_extrapolation_px=30.0)  # the default until 2026-12
+    assert arc_length(short.left)[-1] < arc_length(left)[-1] - 40.0
 
 
 def test_row_equal_does_not_pair_a_tip_off_the_rows_with_the_far_part_of_the_thread():
