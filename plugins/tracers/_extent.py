@@ -132,12 +132,21 @@ def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step
     the normal, from 2·``halfwidth`` + 2 to 2·``halfwidth`` + 6 px out on either side). A grey
     image gives one channel. With ``sides``, the contrast against each band on its own
     (N, 2, C): a line stands out from both, the edge of a region from one only."""
+    both, each = _contrasts(points, image, halfwidth, step, sides=sides)
+    return each if sides else both
+
+
+def _contrasts(points: np.ndarray, image: np.ndarray, halfwidth: float, step: float = 0.5, *,
+               sides: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """`contrast_along` from one sampling of the profiles across the thread: the contrast against
+    both bands (N, C) and, with ``sides``, against each (N, 2, C; else None)."""
     points = np.asarray(points, dtype=np.float64)
     image = np.asarray(image, dtype=np.float32)
     if image.ndim == 2:
         image = image[..., None]
     if len(points) == 0:
-        return np.zeros((0, image.shape[2]))
+        empty = np.zeros((0, image.shape[2]))
+        return empty, (np.zeros((0, 2, image.shape[2])) if sides else None)
     normals = unit_normals(smooth_polyline(points, 2.0)) if len(points) > 1 else np.array([[0.0, 1.0]])
     inner = 2.0 * halfwidth + 2.0
     offsets = np.arange(-(inner + 4.0), inner + 4.0 + step / 2, step)
@@ -145,10 +154,11 @@ def contrast_along(points: np.ndarray, image: np.ndarray, halfwidth: float, step
     band = np.abs(offsets) >= inner
     profile = sample_cubic(image, points[:, None, :] + offsets[None, :, None] * normals[:, None, :])
     profile = profile.reshape(len(points), len(offsets), -1).astype(np.float64)
-    if sides:
-        axis = profile[:, core].mean(axis=1)
-        return np.stack([axis - profile[:, offsets <= -inner].mean(axis=1), axis - profile[:, offsets >= inner].mean(axis=1)], axis=1)
-    return profile[:, core].mean(axis=1) - profile[:, band].mean(axis=1)
+    axis = profile[:, core].mean(axis=1)
+    both = axis - profile[:, band].mean(axis=1)
+    if not sides:
+        return both, None
+    return both, np.stack([axis - profile[:, offsets <= -inner].mean(axis=1), axis - profile[:, offsets >= inner].mean(axis=1)], axis=1)
 
 
 def appearance_extent(
@@ -183,7 +193,7 @@ def appearance_extent(
     n = len(points)
     if level <= 0 or n < run_px + before_px:
         return None
-    contrast = contrast_along(points, image, halfwidth)
+    contrast, each = _contrasts(points, image, halfwidth, sides=two_sided)
     head = contrast[: max(int(reference * n), 1)]
     typical = np.median(head, axis=0)
     norm2 = float(typical @ typical)
@@ -195,11 +205,11 @@ def appearance_extent(
         return None
     match = contrast @ typical / norm2
     low = match < level
-    if two_sided:
+    if each is not None:
         # against each side's band on its own: the edge of a region (a fat band, a highlight)
         # that a trace ran on along matches the thread's contrast on one side only (the stretch
         # before it is still weighed on both bands: a thread may pass a highlight on one side)
-        low = np.min(contrast_along(points, image, halfwidth, sides=True) @ typical / norm2, axis=1) < level
+        low = np.min(each @ typical / norm2, axis=1) < level
     start = n
     while start > 0 and low[start - 1]:
         start -= 1
