@@ -555,8 +555,12 @@ def adopt_path(
         run = slice(lo, hi)
         looked = steep[run]
         bar = ratio
-        if looked.sum() < 2 and rows_ratio is not None and hi - lo >= 3 and (lo > 0 or hi < len(at)):
-            looked, bar = np.ones(hi - lo, dtype=bool), rows_ratio  # a stretch along the rows: all its samples
+        if rows_ratio is not None and hi - lo >= 3 and (lo > 0 or hi < len(at)) and (
+            looked.sum() < 2 or path_cost[run][looked].mean() > max_cost
+        ):
+            # a stretch along the rows, or one whose steep samples match nothing at any disparity
+            # (a kink sharper than the strips): all its samples, against the stricter bar
+            looked, bar = np.ones(hi - lo, dtype=bool), rows_ratio
         if apart[run].max() <= min_px or looked.sum() < 2 or rate[max(lo - 1, 0):hi].max(initial=0.0) > max_change:
             continue
         mean_path, mean_given = path_cost[run][looked].mean(), given_cost[run][looked].mean()

@@ -442,3 +442,47 @@ def test_adopt_path_rejects_a_path_found_along_other_points(pair):
     path = disparity_path(*pair, points, given)
     with pytest.raises(ValueError, match="points"):
         adopt_path(points[:-5], given[:-5], path)
+
+
+def _kink_case(steep_path_cost: float):
+    """A `DisparityPath` along 101 points (x = 0..100, one sample every 2 px) whose given
+    disparity is 20 px off (380 against the path's 400) over samples 15-35; the thread runs along
+    the rows there but for a sharp kink at samples 23-27, where the strips match nothing well at
+    the path's disparity (``steep_path_cost``) and a little better at the given one (0.7); along
+    the rows the path's strips match (0.1) and the given ones do not (2)."""
+    from suturekit.plugins.matchers.photometric import DisparityPath
+
+    points = np.column_stack([np.arange(101.0), np.zeros(101)])
+    index = np.arange(0, 101, 2)
+    shifts = np.arange(350.0, 451.0)
+    wrong = np.zeros(len(index), dtype=bool)
+    wrong[15:36] = True
+    steep = np.zeros(len(index), dtype=bool)
+    steep[23:28] = True
+    costs = np.full((len(index), len(shifts)), 2.0)
+    costs[:, 50] = np.where(steep, steep_path_cost, 0.1)  # 400
+    costs[steep, 30] = 0.7  # 380
+    tangent = np.column_stack([np.ones(len(index)), np.where(steep, 0.8, 0.1)])
+    path = DisparityPath(index=index, disparity=np.full(len(index), 400.0), cost=costs[:, 50].copy(), shifts=shifts,
+                         costs=costs, arc=points[:, 0].copy(), tangent=tangent)
+    given = np.full(101, 400.0)
+    given[30:71] = 380.0
+    return points, given, path, wrong
+
+
+def test_a_kink_that_matches_nothing_leaves_the_run_to_all_its_samples():
+    from suturekit.plugins.matchers.photometric import adopt_path
+
+    points, given, path, wrong = _kink_case(steep_path_cost=1.2)
+    taken, adopted = adopt_path(points, given, path)
+    assert adopted[path.index[wrong]].all() and not adopted[path.index[~wrong]].any()
+    np.testing.assert_allclose(taken[path.index], 400.0)  # between samples the change is interpolated
+    # weighed on the kink's samples alone (as when it matches at the path: 0.5, but there worse
+    # than the given one, 0.7 x 0.8 = 0.56) the run is left as it is; and with rows_ratio None
+    points, given, path, _ = _kink_case(steep_path_cost=0.59)
+    kept, none = adopt_path(points, given, path)
+    assert not none.any()
+    np.testing.assert_array_equal(kept, given)
+    points, given, path, _ = _kink_case(steep_path_cost=1.2)
+    kept, none = adopt_path(points, given, path, rows_ratio=None)
+    assert not none.any()
