@@ -161,7 +161,7 @@ def _contrasts(points: np.ndarray, image: np.ndarray, halfwidth: float, step: fl
     return both, np.stack([axis - profile[:, offsets <= -inner].mean(axis=1), axis - profile[:, offsets >= inner].mean(axis=1)], axis=1)
 
 
-def appearance_extent(
+def appearance_run(
     centerline: np.ndarray,
     image: np.ndarray,
     *,
@@ -173,9 +173,11 @@ def appearance_extent(
     min_consistency: float = 0.85,
     reference: float = 0.8,
     two_sided: bool = False,
-) -> int | None:
-    """The index of the last centreline point before a final stretch that no longer looks like
-    the thread, or None when the centreline ends on thread.
+    deep_level: float | None = None,
+) -> tuple[int, bool] | None:
+    """(the index of the last centreline point before a final stretch that no longer looks like
+    the thread, whether that stretch is a deep run: see ``deep_level``), or None when the
+    centreline ends on thread.
 
     The contrast (`contrast_along`) is projected on the thread's own (the median contrast over
     the first ``reference`` of the points), 1 where it matches. The thread ends before the last
@@ -188,7 +190,11 @@ def appearance_extent(
     band alone (`contrast_along` with ``sides``) is below ``level``: a trace that ran on along
     the edge of a fat band or a highlight matches the thread's contrast from one side only (on
     the side of the band it does not stand out at all), where the two bands' mean may still
-    match by half; the stretch before it is weighed on both bands together as without."""
+    match by half; the stretch before it is weighed on both bands together as without. With
+    ``deep_level`` a final run at least ``before_px`` long whose median match (both bands) is at
+    most that needs no such stretch before it: a thread that fades into the tissue keeps some
+    of its own contrast, a trace that ran on over ground of another colour none or the opposite,
+    and a thread whose contrast varies along it (a dim scene) may fade a little before its end."""
     points = np.asarray(centerline, dtype=np.float64)
     n = len(points)
     if level <= 0 or n < run_px + before_px:
@@ -215,6 +221,15 @@ def appearance_extent(
         start -= 1
     if n - start < run_px or start < before_px:
         return None
-    if float(np.median(match[start - before_px : start])) < min_before:
+    deep = deep_level is not None and n - start >= before_px and float(np.median(match[start:])) <= deep_level
+    if not deep and float(np.median(match[start - before_px : start])) < min_before:
         return None
-    return start - 1
+    return start - 1, deep
+
+
+def appearance_extent(centerline: np.ndarray, image: np.ndarray, **kwargs) -> int | None:
+    """The index of the last centreline point before a final stretch that no longer looks like
+    the thread, or None when the centreline ends on thread (`appearance_run` without saying
+    whether the run was a deep one)."""
+    run = appearance_run(centerline, image, **kwargs)
+    return None if run is None else run[0]

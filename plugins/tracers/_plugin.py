@@ -15,7 +15,7 @@ from suturekit.framework.plugin import Params, StageContext, Tracer
 
 from ._centerline import _arc_length, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
-from ._extent import appearance_extent, thread_halfwidth
+from ._extent import appearance_run, thread_halfwidth
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
@@ -160,21 +160,25 @@ def appearance_cut(
     if params.appearance_level <= 0 or any(prepared[v].image is None for v in VIEWS):
         return {}
     cut: dict[str, np.ndarray] = {}
+    deep: dict[str, bool] = {}
     for view in VIEWS:
         v = prepared[view]
         line = resample_polyline(np.asarray(centerlines[view], np.float64) - v.offset, 1.0)
         if len(line) < 3:
             return {}
         halfwidth = thread_halfwidth(line, v.response)
-        last = appearance_extent(line, v.image, halfwidth=halfwidth, level=params.appearance_level,
-                                 two_sided=params.appearance_two_sided, reference=params.appearance_reference)
-        if last is None:
+        run = appearance_run(line, v.image, halfwidth=halfwidth, level=params.appearance_level,
+                             two_sided=params.appearance_two_sided, reference=params.appearance_reference,
+                             deep_level=params.appearance_deep_level)
+        if run is None:
             return {}
+        last, deep[view] = run
         arc = polyline_length(line[: last + 1]) - params.appearance_inset * halfwidth
         if arc < params.min_length_px:
             return {}
         cut[view] = cut_at_arc(line, arc) + v.offset
-    if abs(cut["left"][-1, 1] - cut["right"][-1, 1]) > params.appearance_row_px:
+    rows_apart = params.appearance_deep_row_px if all(deep.values()) else params.appearance_row_px
+    if abs(cut["left"][-1, 1] - cut["right"][-1, 1]) > rows_apart:
         return {}
     if params.keypoints is not None:
         return {view: resample_polyline(line, count=params.keypoints) for view, line in cut.items()}

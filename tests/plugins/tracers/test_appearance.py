@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response
 from suturekit.framework.plugin import StageContext
-from suturekit.plugins.tracers._extent import appearance_extent, contrast_along
+from suturekit.plugins.tracers._extent import appearance_extent, appearance_run, contrast_along
 from suturekit.plugins.tracers._plugin import cut_at_arc
 
 SHAPE = (60, 160)
@@ -64,6 +64,33 @@ def test_appearance_extent_keeps_a_whole_thread_a_short_faint_end_and_a_gradual_
         weight = ridge_response(SHAPE, piece, 1.2)[..., None]
         image = image * (1 - weight) + weight * (BACKGROUND + strength * (THREAD - BACKGROUND))
     assert appearance_extent(path, image.astype(np.uint8), halfwidth=1.5) is None
+    assert appearance_extent(path, image.astype(np.uint8), halfwidth=1.5, deep_level=0.0) is None
+
+
+def fading_then_pale(end_strength: float = 0.75, beyond: float = -0.3):
+    """A thread along y = 30 that ends at x = 100, at ``end_strength`` of its contrast over its
+    last 20 px, and past it a line of ``beyond`` of it (negative: paler than the tissue) on to
+    x = 140: what a trace that ran on over ground of another colour sees."""
+    path = line([10.0, 30.0], [140.0, 30.0])
+    image = painted(SHAPE, [(line([10.0, 30.0], [80.0, 30.0]), 1.0), (line([80.0, 30.0], [100.0, 30.0]), end_strength),
+                            (line([100.0, 30.0], [140.0, 30.0]), beyond)])
+    return path, image
+
+
+def test_a_deep_run_past_the_end_is_cut_without_the_full_contrast_before_it():
+    path, image = fading_then_pale()
+    # the 20 px before the run are at 0.75 of the thread's contrast, below min_before (0.85)
+    assert appearance_extent(path, image, halfwidth=1.5, level=0.6) is None
+    last = appearance_extent(path, image, halfwidth=1.5, level=0.6, deep_level=0.0)
+    assert last is not None and abs(path[last, 0] - 100.0) <= 4.0
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, deep_level=0.0) == (last, True)
+    # a faint line of the thread's own colour past the end is no deep run: still kept
+    faint_path, faint = fading_then_pale(beyond=0.3)
+    assert appearance_extent(faint_path, faint, halfwidth=1.5, level=0.6, deep_level=0.0) is None
+    # a full-contrast stretch before the run: cut either way, not as a deep run
+    full_path, full = fading_then_pale(end_strength=1.0, beyond=0.3)
+    run = appearance_run(full_path, full, halfwidth=1.5, level=0.6, deep_level=0.0)
+    assert run is not None and run[1] is False
 
 
 EDGE_TISSUE = np.array([120.0, 90.0, 80.0])
@@ -131,20 +158,23 @@ def test_cut_at_arc_interpolates_the_last_point():
     assert np.array_equal(cut_at_arc(square, 0.0), square[:1])
 
 
-def _views(faint_in=("left", "right"), disparity=30.0):
+def _views(faint_in=("left", "right"), disparity=30.0, beyond=0.3, painted_to=None):
     """Both views of a diagonal thread that ends at x = 100 (left view) while its line carries on,
-    as faint in the image as ``faint_in`` says (elsewhere as strong as the thread), to x = 130;
-    the filter response is as strong along all of it (it saturates)."""
-    thread = line([30.0, 10.0], [100.0, 45.0])
-    beyond = line([100.0, 45.0], [130.0, 60.0])
-    whole = np.vstack([thread, beyond[1:]])
+    as faint in the image as ``faint_in`` says (``beyond`` of the thread's contrast; elsewhere as
+    strong as the thread), to x = 130; the filter response is as strong along all of it (it
+    saturates). ``painted_to``: where each view's thread stops in the image instead (x in the
+    left view's frame, by view)."""
+    whole = np.vstack([line([30.0, 10.0], [100.0, 45.0]), line([100.0, 45.0], [130.0, 60.0])[1:]])
     inputs = {}
     for view, shift in (("left", 0.0), ("right", disparity)):
-        t, b, w = thread - [shift, 0.0], beyond - [shift, 0.0], whole - [shift, 0.0]
+        end = (painted_to or {}).get(view, 100.0)
+        thread = line([30.0, 10.0], [end, 10.0 + 0.5 * (end - 30.0)])
+        beyond_end = line(list(thread[-1]), [130.0, 60.0])
+        t, b, w = thread - [shift, 0.0], beyond_end - [shift, 0.0], whole - [shift, 0.0]
         response = ridge_response((80, 160), dense_polyline(w, 0.1), 1.2)
         tip = t[0].copy()
         time = grid_arrival(ridge_cost(response), (int(tip[0]), int(tip[1])))
-        image = painted((80, 160), [(t, 1.0), (b, 0.3 if view in faint_in else 1.0)])
+        image = painted((80, 160), [(t, 1.0), (b, beyond if view in faint_in else 1.0)])
         inputs[view] = {"time": time, "response": response, "mask": response > 0.2, "tip": tip, "image": image}
     return inputs
 
@@ -179,3 +209,20 @@ def test_a_faint_stretch_in_one_view_only_cuts_neither(name):
     before, after, _ = _traced(name, inputs, appearance_level=0.6)
     for view in ("left", "right"):
         assert np.array_equal(after[view]["centerline"], before[view]["centerline"])
+
+
+@pytest.mark.parametrize("name", PLUGINS)
+def test_deep_runs_in_both_views_may_end_rows_further_apart(name):
+    """Past the end a paler line in both views (a deep run), whose step down lies 12 px further
+    along the line in the left view than in the right, 6 rows apart: cut with
+    appearance_deep_level (each view where its own contrast drops), neither without it (its
+    rows 3 apart at most) or with the rows held to 3 px."""
+    inputs = _views(beyond=-0.3, painted_to={"left": 100.0, "right": 88.0})
+    before, strict, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5)
+    for view in ("left", "right"):
+        assert np.array_equal(strict[view]["centerline"], before[view]["centerline"])
+    _, deep, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0)
+    for view, shift, end_x in (("left", 0.0, 100.0), ("right", 30.0, 88.0)):
+        assert abs(deep[view]["end"][0] + shift - end_x) < 4.0, (view, deep[view]["end"])
+    _, tight, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0, appearance_deep_row_px=3.0)
+    assert all(np.array_equal(tight[v]["centerline"], before[v]["centerline"]) for v in ("left", "right"))
