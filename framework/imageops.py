@@ -83,6 +83,28 @@ def to_float(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float32) * np.float32(scale)
 
 
+def highlight_mask(image: np.ndarray, level: float = 0.96, min_area_px: int = 0, grow_px: int = 2) -> np.ndarray:
+    """HxW bool: the specular highlights of ``image`` (HxW or HxWxC), where every channel reaches
+    ``level`` of its full scale (255 for uint8, 65535 for uint16, 1 otherwise): the sensor is
+    clipped there and shows nothing of what lies under the glare. Regions of fewer than
+    ``min_area_px`` pixels (8-connected) are left out; the rest is grown by ``grow_px`` (the
+    glare's blurred rim)."""
+    image = np.asarray(image)
+    full = 65535.0 if image.dtype == np.uint16 else 255.0 if image.dtype == np.uint8 else 1.0
+    clipped = image >= level * full
+    if clipped.ndim == 3:
+        clipped = clipped.all(axis=2)
+    mask = clipped.astype(np.uint8)
+    if min_area_px > 1 and mask.any():
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        keep = stats[:, cv2.CC_STAT_AREA] >= min_area_px
+        keep[0] = False
+        mask = keep[labels].astype(np.uint8)
+    if grow_px > 0 and mask.any():
+        mask = cv2.dilate(mask, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
+    return mask.astype(bool)
+
+
 # The unit value of each 8-bit level, computed as `to_float` computes it (a float32 product), so
 # a table look-up gives its result bit for bit without the whole image's float32 temporary.
 _UNIT_OF_UINT8 = np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)

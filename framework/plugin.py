@@ -197,6 +197,13 @@ class FilterParams(Params):
         return self
 
     w: float = Field(0.1, ge=0, description="constant cost w added to the potential (eq. 9); see suturekit.framework.potential for the defaults")
+    highlight_bridge: float = Field(
+        0.0, ge=0, le=1,
+        description="inside specular highlights (`imageops.highlight_mask`: every channel clipped at highlight_level of full scale) the response is raised to at least this: the glare hides a thread that passes under it, and with 0 the front must go round it or stop there; at 0.3 it crosses a highlight at about a tenth of the thread's speed, so the trace bridges it (0: off)",
+    )
+    highlight_level: float = Field(0.96, gt=0, le=1, description="with highlight_bridge: the fraction of full scale every channel of a highlight pixel reaches (0.96: 245 of 255)")
+    highlight_min_area_px: int = Field(0, ge=0, description="with highlight_bridge: highlights of fewer pixels are left as they are (0: every one)")
+    highlight_grow_px: int = Field(2, ge=0, le=20, description="with highlight_bridge: the highlights are grown by this much (their blurred rim)")
     stereo_colour: bool = Field(
         True,
         description="with grey='contrast': the two views' thread colours at the tip are compared, and where their directions from the background disagree (one view read a shadow, a crease or a highlight) the reading that shows a line ending at the tip more clearly in both views is used in both (`stereo_thread_colour`); off: each view its own",
@@ -309,7 +316,7 @@ class Filter(Plugin):
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
         ``colours`` the readings at the tip when already made, `tip_colours`)."""
-        from .imageops import auto_polarity, contrast_gray, local_polarity, tip_contrast, to_gray
+        from .imageops import auto_polarity, contrast_gray, highlight_mask, local_polarity, tip_contrast, to_gray
         from .potential import potential_image
 
         p = self.params
@@ -329,6 +336,13 @@ class Filter(Plugin):
             response, scale = self.enhance_thread(gray, at_tip, contrast, box)
         if valid is not None:
             response = np.where(valid, response, np.float32(0.0))
+        if p.highlight_bridge > 0:  # type: ignore[attr-defined]
+            glare = highlight_mask(image, p.highlight_level, p.highlight_min_area_px, p.highlight_grow_px)  # type: ignore[attr-defined]
+            if valid is not None:
+                glare &= valid
+            if glare.any():
+                log("highlight", glare)
+                response = np.where(glare, np.maximum(response, np.float32(p.highlight_bridge)), response)  # type: ignore[attr-defined]
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w, box=box)  # type: ignore[attr-defined]
         return {"response": response, "mask": mask, "scale": scale, "potential": pot}

@@ -265,3 +265,23 @@ def test_contrast_gray_finds_the_thread_leaving_a_highlight_round_its_tip():
     assert polarity == "bright"
     assert gray[85, 110] > gray[20, 120] + 0.05  # the thread, far from the highlight, is the bright side
     assert gray[60, 60] <= gray[20, 120] + 0.02  # the highlight is not
+
+
+def test_highlight_mask_finds_clipped_pixels_in_every_channel():
+    from suturekit.framework.imageops import highlight_mask
+
+    image = np.full((40, 60, 3), 180, np.uint8)
+    image[5:15, 5:15] = 255  # a clipped highlight, 100 px
+    image[5:15, 30:40] = 240  # bright, not clipped
+    image[25:35, 5:15, 0] = 255  # one channel clipped: a saturated colour, not glare
+    image[30, 50] = 255  # a lone clipped pixel
+    mask = highlight_mask(image, grow_px=0)
+    assert mask[5:15, 5:15].all() and mask[30, 50]
+    assert mask.sum() == 101
+    assert not highlight_mask(image, min_area_px=4, grow_px=0)[30, 50]
+    grown = highlight_mask(image, min_area_px=4, grow_px=2)
+    assert grown[3:17, 3:17].all() and not grown[2, 2] and grown.sum() == 14 * 14
+    # the same on 16-bit, float and grey images (full scale 65535, 1, and one channel)
+    assert np.array_equal(highlight_mask(image.astype(np.uint16) * 257, grow_px=0), mask)
+    assert np.array_equal(highlight_mask(image / 255.0, grow_px=0), mask)
+    assert highlight_mask(image[..., 1], grow_px=0).sum() == 101

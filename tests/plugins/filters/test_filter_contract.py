@@ -119,3 +119,47 @@ def test_package_reexports_the_pure_functions():
     from suturekit.plugins import filters
 
     assert filters.frangi is frangi_module.frangi and filters.sato is sato_module.sato
+
+
+def glare_over_line() -> tuple[np.ndarray, np.ndarray]:
+    """An RGB image of a dark line along row 32 whose middle (columns 30-50) lies under a
+    clipped highlight, and that highlight's mask."""
+    grey = line_image(3.0, centre=40.0, angle_deg=90.0, shape=(64, 81))  # a horizontal line through row 32
+    image = np.repeat((grey * 255).round().astype(np.uint8)[..., None], 3, axis=2)
+    yy, xx = np.mgrid[0:64, 0:81]
+    glare = (np.abs(xx - 40) <= 10) & (np.abs(yy - 32) <= 12)
+    image[glare] = 255
+    return image, glare
+
+
+def test_highlight_bridge_raises_the_response_under_the_glare(plugin):
+    image, glare = glare_over_line()
+    plain = plugin.run({"image": image}, context())
+    assert plain["response"][32, 5:20].min() > 0.1  # the line, outside the glare
+    inner = np.zeros_like(glare)
+    inner[25:40, 35:46] = True  # the glare's inside, beyond the filters' reach from its rim
+    assert plain["response"][inner].max() < 0.01  # nothing under the clipped highlight
+    bridged_plugin = type(plugin)(type(plugin).Params(highlight_bridge=0.3, highlight_grow_px=0))
+    bridged = bridged_plugin.run({"image": image}, context())
+    assert bridged["response"].dtype == np.float32
+    assert np.all(bridged["response"][glare] >= 0.3) and bridged["mask"][glare].all()
+    np.testing.assert_array_equal(bridged["response"][~glare], plain["response"][~glare])
+    assert np.all(bridged["potential"][inner] < plain["potential"][inner] / 100)  # the front can cross it
+
+
+def test_a_trace_bridges_a_highlight_over_the_thread():
+    """The line of `glare_over_line` traced from its left end (Frangi, MFMM, front-back): without
+    the bridge the trace ends at the glare, with it the trace crosses and reaches the far end."""
+    from suturekit.plugins.solvers.mfmm import MFMM
+    from suturekit.plugins.tracers.front_back import FrontBack
+
+    image, _ = glare_over_line()
+    tip = np.array([4.0, 32.0])
+    ends = {}
+    for bridge in (0.0, 0.3):
+        enhanced = Frangi(Frangi.Params(highlight_bridge=bridge)).run({"image": image, "tip": tip}, context())
+        time = MFMM().run({"potential": enhanced["potential"], "source": tip, "mask": enhanced["mask"]}, context())["time"]
+        trace = FrontBack().run({"time": time, "response": enhanced["response"], "mask": enhanced["mask"], "tip": tip}, context())
+        ends[bridge] = trace["end"]
+    assert ends[0.0][0] < 32.0
+    assert ends[0.3][0] > 70.0 and abs(ends[0.3][1] - 32.0) < 2.0
