@@ -91,10 +91,13 @@ def highlight_mask(image: np.ndarray, level: float = 0.96, min_area_px: int = 0,
     glare's blurred rim)."""
     image = np.asarray(image)
     full = 65535.0 if image.dtype == np.uint16 else 255.0 if image.dtype == np.uint8 else 1.0
-    clipped = image >= level * full
-    if clipped.ndim == 3:
-        clipped = clipped.all(axis=2)
-    mask = clipped.astype(np.uint8)
+    if image.dtype in (np.uint8, np.uint16) and image.ndim in (2, 3) and (image.ndim == 2 or image.shape[2] <= 4):
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        low = float(np.ceil(level * full))
+        mask = cv2.inRange(image, (low,) * channels, (full,) * channels) // 255  # one pass, no temporaries
+    else:
+        clipped = image >= level * full
+        mask = (clipped.all(axis=2) if clipped.ndim == 3 else clipped).astype(np.uint8)
     if min_area_px > 1 and mask.any():
         count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         keep = stats[:, cv2.CC_STAT_AREA] >= min_area_px
