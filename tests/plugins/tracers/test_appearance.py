@@ -148,6 +148,8 @@ def test_a_long_run_past_the_end_needs_the_shorter_reference():
     image, path = edge_past_the_end(EDGE_BAND_TURNED)
     assert appearance_extent(path, image, halfwidth=1.5, two_sided=True, reference=0.8) is None
     assert appearance_extent(path, image, halfwidth=1.5, two_sided=True, reference=0.5) is not None
+    # or over 80 % with a lower bar for the thread's consistency (72 % of those points are the thread's)
+    assert appearance_extent(path, image, halfwidth=1.5, two_sided=True, reference=0.8, min_consistency=0.7) is not None
 
 
 def test_cut_at_arc_interpolates_the_last_point():
