@@ -84,14 +84,19 @@ def ends_on_row(
 
 
 def _weak_extension(line: np.ndarray, old_length: float, line_response: Callable[[np.ndarray], np.ndarray],
-                    reference: float, ratio: float) -> bool:
+                    reference: float, ratio: float, own: bool = False) -> bool:
     """Whether the part of ``line`` beyond ``old_length`` (arc) answers less than ``ratio``
     times ``reference`` (the median response along the view's old trace); ``line_response``
-    gives the response along a whole line."""
+    gives the response along a whole line. With ``own`` the reference is the lesser of that and
+    the median along ``line``'s own first ``old_length`` (a retrace of a thick thread may run
+    along its edge, where the response is lower than on the old trace's axis)."""
     added = _arc_length(line) > old_length
     if not added.any():
         return False
-    return float(np.mean(line_response(line)[added])) < ratio * reference
+    response = line_response(line)
+    if own and not added.all():
+        reference = min(reference, float(np.median(response[~added])))
+    return float(np.mean(response[added])) < ratio * reference
 
 
 def _end_row_window(
@@ -142,6 +147,7 @@ def stereo_retrace(
     disparity_margin_px: float = 20.0,
     response_along: Callable[[str, np.ndarray], np.ndarray] | None = None,
     weak_extension: float = 0.2,
+    weak_own: bool = False,
     retrace_uncut: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None] | None = None,
     retrace_faint: Callable[[str, tuple[int, int]], tuple[np.ndarray, Any] | None] | None = None,
 ) -> tuple[StereoDecision, Any]:
@@ -168,7 +174,8 @@ def stereo_retrace(
     kept, the longest; else the one sharing most. With ``response_along(view, line)`` (the
     view's filter response along a line), a lengthening is not an option where the part
     beyond the old length answers less than ``weak_extension`` times the old trace's median
-    response: both views can show a crease or a fold on the rows past the end, and a view that
+    response (with ``weak_own``, or the new trace's own along the old length where that is lower):
+    both views can show a crease or a fold on the rows past the end, and a view that
     stopped at the end would otherwise be lengthened onto it. With ``retrace_uncut(view, end)``
     (the same trace without the cut at a corner where another line joins), where no retrace will
     do and the two traces shared fewer than ``past_agreement`` of their rows (a view went
@@ -210,7 +217,7 @@ def stereo_retrace(
             if view not in reference:  # the old trace's median response, once per view
                 reference[view] = float(np.median(response_along(view, lines[view])))
             shares_enough = not _weak_extension(
-                line, old_length, lambda points: response_along(view, points), reference[view], weak_extension
+                line, old_length, lambda points: response_along(view, points), reference[view], weak_extension, weak_own
             )
         if shares_enough:
             options.append((view, score, length, grows, end, payload))

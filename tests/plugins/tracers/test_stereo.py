@@ -158,6 +158,29 @@ def test_stereo_retrace_does_not_lengthen_a_view_onto_a_weak_line_past_the_end()
     assert decision.view == "right" and payload == ("right", (272, 172))
 
 
+def test_stereo_retrace_weighs_a_weak_extension_against_the_new_trace_own_with_weak_own():
+    """A thick thread: the right view stopped at row 150, the left reached the end on row 172. The
+    old right trace ran on the thread's axis (0.8); its retrace runs along the thread's edge
+    (0.2, and 0.05 past row 150, a quarter of that): weighed against the old trace's 0.8 the
+    added part is weak, against the retrace's own 0.2 it is not."""
+    lines = {"left": _path((200, 50), (322, 172)), "right": _path((150, 50), (250, 150))}
+    ends = {"left": [], "right": [(272, 172)]}
+
+    def retrace(view, end):
+        return _path((150, 50), (250, 150), end), (view, end)
+
+    def response_along(view, points):
+        points = np.asarray(points)
+        on_old = len(points) == len(lines["right"]) and np.array_equal(points, lines["right"])
+        return np.full(len(points), 0.8) if on_old else np.where(points[:, 1] > 150.5, 0.05, 0.2)
+
+    refused, _ = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20, response_along=response_along)
+    assert refused.view == ""
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20,
+                                       response_along=response_along, weak_own=True)
+    assert decision.view == "right" and payload == ("right", (272, 172))
+
+
 def test_stereo_retrace_prefers_the_new_trace_sharing_most_rows():
     # the right view ran past the end (row 150) to row 172; traced again from row 150 it either
     # stops there (sharing every row with the left view) or runs on and comes back (longer,
