@@ -311,12 +311,31 @@ class Filter(Plugin):
         finally:
             self._seen = {}
 
+    def _glare(self, image: np.ndarray, box: Any) -> np.ndarray:
+        """`highlight_mask` of ``image`` (HxW bool), computed in the filter's ``box`` only (with
+        the growth's reach around it: the response outside the box is 0 anyway); highlights
+        are counted for ``highlight_min_area_px`` within that window."""
+        from .imageops import check_box, highlight_mask
+
+        p = self.params
+        args = (p.highlight_level, p.highlight_min_area_px, p.highlight_grow_px)  # type: ignore[attr-defined]
+        if box is None:
+            return highlight_mask(image, *args)
+        x0, y0, x1, y1 = check_box(box, image.shape)
+        reach = int(p.highlight_grow_px)  # type: ignore[attr-defined]
+        height, width = image.shape[:2]
+        wx0, wy0, wx1, wy1 = max(x0 - reach, 0), max(y0 - reach, 0), min(x1 + reach, width), min(y1 + reach, height)
+        glare = np.zeros((height, width), dtype=bool)
+        window = highlight_mask(image[wy0:wy1, wx0:wx1], *args)
+        glare[y0:y1, x0:x1] = window[y0 - wy0 : y1 - wy0, x0 - wx0 : x1 - wx0]
+        return glare
+
     def _filter(self, image: np.ndarray, tip: Any, valid: np.ndarray | None, box: Any, log: Callable[[str, Any], None],
                 thread: np.ndarray | None = None, colours: Any = None) -> dict[str, Any]:
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
         ``colours`` the readings at the tip when already made, `tip_colours`)."""
-        from .imageops import auto_polarity, contrast_gray, highlight_mask, local_polarity, tip_contrast, to_gray
+        from .imageops import auto_polarity, contrast_gray, local_polarity, tip_contrast, to_gray
         from .potential import potential_image
 
         p = self.params
@@ -337,7 +356,7 @@ class Filter(Plugin):
         if valid is not None:
             response = np.where(valid, response, np.float32(0.0))
         if p.highlight_bridge > 0:  # type: ignore[attr-defined]
-            glare = highlight_mask(image, p.highlight_level, p.highlight_min_area_px, p.highlight_grow_px)  # type: ignore[attr-defined]
+            glare = self._glare(image, box)
             if valid is not None:
                 glare &= valid
             if glare.any():
