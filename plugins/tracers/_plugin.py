@@ -15,6 +15,7 @@ from suturekit.framework.plugin import Params, StageContext, Tracer
 
 from ._centerline import _arc_length, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
+from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
@@ -55,9 +56,10 @@ class PreparedView:
 def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> PreparedView:
     """A view's inputs ready to trace: with a rectification in the context, the mask is cut to
     the valid (non-replicated) pixels; the maps are cut to the window the front reached (an
-    early-stopped march leaves most of a large image unreached); with ``end_inset_bright`` and
-    the image wired, a thread brighter than its background at the tip (`polarity_at_tip` on
-    luma) takes that end inset."""
+    early-stopped march leaves most of a large image unreached); with ``end_inset_bright`` (or
+    ``end_contrast_inset_bright``, ``end_contrast_offset_bright_px``) and the image wired, a
+    thread brighter than its background at the tip (`polarity_at_tip` on luma) takes that end
+    inset (those contrast end settings)."""
     time = np.asarray(inputs["time"])
     valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
     tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
@@ -65,8 +67,11 @@ def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> Prep
     rows, cols = window
     offset = np.array([cols.start, rows.start], dtype=np.float64)
     image = inputs.get("image")
-    if params.end_inset_bright is not None and image is not None and polarity_at_tip(image, tip) == "bright":
-        params = params.model_copy(update={"end_inset": params.end_inset_bright})
+    bright_values = {"end_inset": params.end_inset_bright, "end_contrast_inset": params.end_contrast_inset_bright,
+                     "end_contrast_offset_px": params.end_contrast_offset_bright_px}
+    bright_values = {k: v for k, v in bright_values.items() if v is not None}
+    if bright_values and image is not None and polarity_at_tip(image, tip) == "bright":
+        params = params.model_copy(update=bright_values)
     return PreparedView(
         time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,
         None if valid is None else valid[window], offset, params, None if image is None else np.asarray(image)[window],
@@ -185,6 +190,30 @@ def appearance_cut(
     return {view: resample_polyline(line, params.spacing_px) for view, line in cut.items()}
 
 
+def contrast_ends(
+    prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], params: TracerParams
+) -> dict[str, np.ndarray]:
+    """Each view's centreline (image pixels) with its end moved ``end_contrast_weight`` of the way
+    to where the image's contrast along the thread ends (`blend_end`); a view whose contrast end
+    cannot be read keeps its own. Returns the moved centrelines by view."""
+    if params.end_contrast_weight <= 0:
+        return {}
+    moved: dict[str, np.ndarray] = {}
+    for view in VIEWS:
+        v = prepared[view]
+        if v.image is None:
+            continue
+        line = blend_end(np.asarray(centerlines[view], np.float64) - v.offset, v.image, weight=params.end_contrast_weight,
+                         max_shift_px=params.end_contrast_max_shift_px, spacing=params.spacing_px,
+                         inset=v.params.end_contrast_inset, offset_px=v.params.end_contrast_offset_px)
+        if line is None or polyline_length(line) < params.min_length_px:
+            continue
+        if params.keypoints is not None:
+            line = resample_polyline(line, count=params.keypoints)
+        moved[view] = line + v.offset
+    return moved
+
+
 def trace_outputs(trace: Trace) -> dict[str, Any]:
     """A trace as the tracer kind's outputs."""
     return {"centerline": trace.centerline, "end": trace.end, "turning_point": trace.turning_point, "contour": trace.contour}
@@ -204,8 +233,11 @@ def trace_prepared(trace_fn: Callable[..., Trace], prepared: PreparedView, ctx: 
 class TracerPlugin(Tracer):
     """A tracer plugin over a pure trace function (``trace_function``): `run` traces one view;
     `reconcile`, with ``stereo_check``, checks the two views' ends against each other and traces
-    a view that went astray again from the other's end row (`check_stereo`); the centreline it
-    replaced is logged as that view's ``astray_centerline``."""
+    a view that went astray again from the other's end row (`check_stereo`), cuts both views where
+    they ran on past the end (`appearance_cut`) and moves each view's end towards the image's
+    contrast end (`contrast_ends`); the centreline a retrace replaced is logged as that view's
+    ``astray_centerline``, the one the cut replaced as ``uncut_centerline``, the end the response
+    gave as ``response_end``."""
 
     trace_function: ClassVar[Callable[..., Trace]]
 
@@ -244,5 +276,13 @@ class TracerPlugin(Tracer):
             outputs = dict(outputs)
             for view, line in shorter.items():
                 ctx.log("uncut_centerline", outputs[view]["centerline"], view=view)
+                outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
+        moved = contrast_ends(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, p)
+        if moved:
+            log.info("stage '%s': ends moved towards the image's contrast end: %s", ctx.stage,
+                     ", ".join(f"{v} {polyline_length(line) - polyline_length(outputs[v]['centerline']):+.1f} px" for v, line in moved.items()))
+            outputs = dict(outputs)
+            for view, line in moved.items():
+                ctx.log("response_end", outputs[view]["end"], view=view)
                 outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
         return outputs
