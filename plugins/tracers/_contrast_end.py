@@ -85,10 +85,18 @@ def end_profile(
     direction = np.gradient(gaussian_filter1d(points, 4.0, axis=0, mode="nearest"), axis=0)
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     normals = np.column_stack([-direction[:, 1], direction[:, 0]])
-    field = np.asarray(image, dtype=np.float32)
+    where = points[:, None, :] + _OFFSETS_PX[None, :, None] * normals[:, None, :]
+    # only the image's part round the samples is converted (a margin for the cubic kernel's
+    # reach and the replicated edge, so the crop changes nothing)
+    height, width = np.shape(image)[:2]
+    x0 = int(np.clip(np.floor(where[..., 0].min()) - 3, 0, width - 1))
+    y0 = int(np.clip(np.floor(where[..., 1].min()) - 3, 0, height - 1))
+    x1 = int(np.clip(np.ceil(where[..., 0].max()) + 4, x0 + 1, width))
+    y1 = int(np.clip(np.ceil(where[..., 1].max()) + 4, y0 + 1, height))
+    field = np.asarray(np.asarray(image)[y0:y1, x0:x1], dtype=np.float32)
     if field.ndim == 2:
         field = field[..., None]
-    samples = sample_cubic(field, points[:, None, :] + _OFFSETS_PX[None, :, None] * normals[:, None, :])
+    samples = sample_cubic(field, where - np.array([x0, y0], dtype=np.float64))
     samples = samples.reshape(len(points), len(_OFFSETS_PX), -1).astype(np.float64)
     ref = (axis_s >= length - far) & (axis_s <= length - near)
     if ref.sum() < 5:
