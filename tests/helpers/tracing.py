@@ -95,3 +95,17 @@ def lines_scene(shape, strong, faint=(), faint_level=0.45, sigma=1.2):
     src = np.round(strong[0][0]).astype(int)
     time = grid_arrival(ridge_cost(response), (int(src[0]), int(src[1])))
     return time, response, response > 0.2
+
+
+def trace_both_views(name: str, inputs: dict, **params):
+    """Both views traced by tracer plugin ``name`` (``end_inset`` 1 unless given, ``params``
+    otherwise) and then reconciled: (each view's outputs, the reconciled outputs, what the
+    reconciliation logged as (name, value, view) tuples)."""
+    from suturekit.framework.plugin import StageContext
+
+    plugin = PLUGINS[name](PLUGINS[name].Params(**{"end_inset": 1.0, **params}))
+    outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
+               for v in ("left", "right")}
+    logged: list = []
+    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0), _logger=lambda *a: logged.append(a))
+    return outputs, plugin.reconcile(outputs, ctx), logged

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response
-from suturekit.framework.plugin import StageContext
+from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response, trace_both_views
 from suturekit.plugins.tracers._extent import appearance_extent, appearance_run, contrast_along
 from suturekit.plugins.tracers._plugin import cut_at_arc
 
@@ -181,19 +180,10 @@ def _views(faint_in=("left", "right"), disparity=30.0, beyond=0.3, painted_to=No
     return inputs
 
 
-def _traced(name, inputs, **params):
-    plugin = PLUGINS[name](PLUGINS[name].Params(end_inset=1.0, **params))
-    outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
-               for v in ("left", "right")}
-    logged = []
-    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0), _logger=lambda *a: logged.append(a))
-    return outputs, plugin.reconcile(outputs, ctx), logged
-
-
 @pytest.mark.parametrize("name", PLUGINS)
 def test_both_views_are_cut_where_the_image_stops_looking_like_the_thread(name):
     inputs = _views()
-    before, after, logged = _traced(name, inputs, appearance_level=0.6)
+    before, after, logged = trace_both_views(name, inputs, appearance_level=0.6)
     for view, shift in (("left", 0.0), ("right", 30.0)):
         assert before[view]["end"][0] + shift > 122.0  # the response carried the trace on
         end = after[view]["end"]
@@ -201,14 +191,14 @@ def test_both_views_are_cut_where_the_image_stops_looking_like_the_thread(name):
         assert np.array_equal(after[view]["centerline"][-1], end)
     assert sorted(view for name, _, view in logged if name == "uncut_centerline") == ["left", "right"]
     # off by default
-    _, kept, _ = _traced(name, inputs)
+    _, kept, _ = trace_both_views(name, inputs)
     assert all(kept[v]["end"][0] + s > 122.0 for v, s in (("left", 0.0), ("right", 30.0)))
 
 
 @pytest.mark.parametrize("name", PLUGINS)
 def test_a_faint_stretch_in_one_view_only_cuts_neither(name):
     inputs = _views(faint_in=("right",))
-    before, after, _ = _traced(name, inputs, appearance_level=0.6)
+    before, after, _ = trace_both_views(name, inputs, appearance_level=0.6)
     for view in ("left", "right"):
         assert np.array_equal(after[view]["centerline"], before[view]["centerline"])
 
@@ -220,11 +210,11 @@ def test_deep_runs_in_both_views_may_end_rows_further_apart(name):
     appearance_deep_level (each view where its own contrast drops), neither without it (its
     rows 3 apart at most) or with the rows held to 3 px."""
     inputs = _views(beyond=-0.3, painted_to={"left": 100.0, "right": 88.0})
-    before, strict, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5)
+    before, strict, _ = trace_both_views(name, inputs, appearance_level=0.6, appearance_reference=0.5)
     for view in ("left", "right"):
         assert np.array_equal(strict[view]["centerline"], before[view]["centerline"])
-    _, deep, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0)
+    _, deep, _ = trace_both_views(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0)
     for view, shift, end_x in (("left", 0.0, 100.0), ("right", 30.0, 88.0)):
         assert abs(deep[view]["end"][0] + shift - end_x) < 4.0, (view, deep[view]["end"])
-    _, tight, _ = _traced(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0, appearance_deep_row_px=3.0)
+    _, tight, _ = trace_both_views(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0, appearance_deep_row_px=3.0)
     assert all(np.array_equal(tight[v]["centerline"], before[v]["centerline"]) for v in ("left", "right"))

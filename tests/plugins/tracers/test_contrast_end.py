@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response
-from suturekit.framework.plugin import StageContext
+from helpers.tracing import PLUGINS, dense_polyline, grid_arrival, ridge_cost, ridge_response, trace_both_views
 from suturekit.plugins.tracers._centerline import polyline_length
 from suturekit.plugins.tracers._contrast_end import blend_end, contrast_end, move_end
 
@@ -93,19 +92,10 @@ def _views(traced_past=12.0, disparity=30.0, colour=THREAD):
     return inputs
 
 
-def _traced(name, inputs, **params):
-    plugin = PLUGINS[name](PLUGINS[name].Params(end_inset=1.0, **params))
-    outputs = {v: plugin.run(inputs[v], StageContext(stage="trace", view=v, rng=np.random.default_rng(0)))
-               for v in ("left", "right")}
-    logged = []
-    ctx = StageContext(stage="trace", view=None, rng=np.random.default_rng(0), _logger=lambda *a: logged.append(a))
-    return outputs, plugin.reconcile(outputs, ctx), logged
-
-
 @pytest.mark.parametrize("name", PLUGINS)
 def test_the_tracers_move_both_ends_towards_the_image_end(name):
     inputs = _views()
-    before, after, logged = _traced(name, inputs, end_contrast_weight=1.0, end_contrast_inset=0.0, end_contrast_offset_px=0.0)
+    before, after, logged = trace_both_views(name, inputs, end_contrast_weight=1.0, end_contrast_inset=0.0, end_contrast_offset_px=0.0)
     for view, shift in (("left", 0.0), ("right", 30.0)):
         assert before[view]["end"][0] + shift > 127.0, before[view]["end"]  # the response carried the trace on
         end = after[view]["end"]
@@ -113,11 +103,11 @@ def test_the_tracers_move_both_ends_towards_the_image_end(name):
         assert np.array_equal(after[view]["centerline"][-1], end)
     assert sorted(view for entry, _, view in logged if entry == "response_end") == ["left", "right"]
     # half of the way with weight 0.5; off by default
-    _, half, _ = _traced(name, inputs, end_contrast_weight=0.5, end_contrast_inset=0.0, end_contrast_offset_px=0.0)
+    _, half, _ = trace_both_views(name, inputs, end_contrast_weight=0.5, end_contrast_inset=0.0, end_contrast_offset_px=0.0)
     for view, shift in (("left", 0.0), ("right", 30.0)):
         midway = 0.5 * (before[view]["end"][0] + shift + 120.0)
         assert abs(half[view]["end"][0] + shift - midway) < 1.5, (view, half[view]["end"])
-    _, kept, _ = _traced(name, inputs)
+    _, kept, _ = trace_both_views(name, inputs)
     assert all(np.array_equal(kept[v]["centerline"], before[v]["centerline"]) for v in ("left", "right"))
 
 
@@ -128,6 +118,6 @@ def test_a_bright_thread_takes_the_bright_inset(name):
     settings = dict(end_contrast_weight=1.0, end_contrast_inset=0.0, end_contrast_offset_px=6.0,
                     end_contrast_inset_bright=0.0, end_contrast_offset_bright_px=0.0)
     for colour, end_x in (((230.0, 220.0, 210.0), 120.0), (THREAD, 114.0)):
-        _, after, _ = _traced(name, _views(colour=colour), **settings)
+        _, after, _ = trace_both_views(name, _views(colour=colour), **settings)
         for view, shift in (("left", 0.0), ("right", 30.0)):
             assert abs(after[view]["end"][0] + shift - end_x) < 2.0, (colour, view, after[view]["end"])
