@@ -12,8 +12,9 @@ thread's level up to the end and falls to the background's past it. The end lies
 peak falls below ``level`` of its level before the end, ``inset`` half-widths of the thread in
 the image (the run of the profile across it at half contrast) plus ``offset_px`` back: a thread
 entering the tissue narrows and darkens over about its own width past the entry point, a dark
-puncture round the entry prolongs a dark thread's contrast, a free end's cap is rounded. The two ends err differently (the response's end with the blur and the
-puncture, the image's with texture and light), so the tracers blend them (`blend_end`).
+puncture round the entry prolongs a dark thread's contrast, a free end's cap is rounded. The two
+ends err differently (the response's end with the blur and the puncture, the image's with
+texture and light), so the tracers blend them (`blend_end`).
 """
 from __future__ import annotations
 
@@ -140,18 +141,15 @@ def contrast_end(
     offset_px: float = 0.4,
     search_px: float = 15.0,
     hold_px: float = 2.0,
-    min_contrast: float = 0.0,
     **profile_kwargs,
 ) -> float | None:
     """The arc position (px from the centreline's first point; past its length, straight on along
     the end's direction) where the thread ends by the image's contrast (see the module): where
     `end_profile`'s relative contrast (``profile_kwargs`` passed on) falls below ``level`` and
     stays below for ``hold_px``, from ``search_px`` before the end on, less ``inset`` half-widths
-    and ``offset_px``. None where the profile cannot be read, the thread's colour contrast is
-    below ``min_contrast`` (image units: a faint thread's contrast fades along it), or it does
-    not fall within the profile."""
+    and ``offset_px``. None where the profile cannot be read or does not fall within it."""
     profile = end_profile(centerline, image, **profile_kwargs)
-    if profile is None or profile.contrast < min_contrast:
+    if profile is None:
         return None
     arc, relative = profile.arc, profile.relative
     step = float(arc[1] - arc[0]) if len(arc) > 1 else 0.5
