@@ -28,6 +28,21 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
+def cut_at_arc(line: np.ndarray, arc: float) -> np.ndarray:
+    """The polyline (N, 2) up to arc length ``arc`` (px), its last point interpolated."""
+    line = np.asarray(line, dtype=np.float64)
+    s = _arc_length(line)
+    k = int(np.searchsorted(s, arc, side="right"))
+    if k >= len(line):
+        return line
+    if k == 0:
+        return line[:1]
+    t = (arc - s[k - 1]) / max(s[k] - s[k - 1], 1e-12)
+    if t <= 1e-9:
+        return line[:k]
+    return np.vstack([line[:k], line[k - 1] + t * (line[k] - line[k - 1])])
+
+
 def resample_polyline(points: np.ndarray, spacing: float = 1.0, count: int | None = None) -> np.ndarray:
     """Resample a polyline at equal arc-length steps, keeping both end points.
 

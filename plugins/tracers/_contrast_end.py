@@ -24,7 +24,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from suturekit.framework.imageops import sample_cubic
 
-from ._centerline import _arc_length, resample_polyline
+from ._centerline import _arc_length, cut_at_arc, resample_polyline
 
 _OFFSETS_PX = np.arange(-12.0, 12.0 + 1e-9, 0.5)  # across the thread
 _SIDE_BAND_PX = (7.0, 11.0)  # where the background's colour is read over the reference stretch
@@ -173,9 +173,7 @@ def move_end(centerline: np.ndarray, arc: float) -> np.ndarray:
             return line.copy()
         _, points = _axis(line, arc, arc, 1.0)
         return np.vstack([line, points[-1:]])
-    k = int(np.searchsorted(s, arc, side="right"))
-    t = (arc - s[k - 1]) / max(s[k] - s[k - 1], 1e-12)
-    return np.vstack([line[:k], line[k - 1] + t * (line[k] - line[k - 1])])
+    return cut_at_arc(line, arc)
 
 
 def blend_end(

@@ -13,7 +13,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import _arc_length, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
+from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
 from ._common import Trace, TracerParams, reached_window, valid_region
 from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
@@ -136,21 +136,6 @@ def check_stereo(
         if shorter is not None:
             traces[other] = shorter
     return decision, traces
-
-
-def cut_at_arc(line: np.ndarray, arc: float) -> np.ndarray:
-    """The polyline (N, 2) up to arc length ``arc`` (px), its last point interpolated."""
-    line = np.asarray(line, dtype=np.float64)
-    s = _arc_length(line)
-    k = int(np.searchsorted(s, arc, side="right"))
-    if k >= len(line):
-        return line
-    if k == 0:
-        return line[:1]
-    t = (arc - s[k - 1]) / max(s[k] - s[k - 1], 1e-12)
-    if t <= 1e-9:
-        return line[:k]
-    return np.vstack([line[:k], line[k - 1] + t * (line[k] - line[k - 1])])
 
 
 def appearance_cut(
