@@ -232,10 +232,7 @@ def finish(
     length = polyline_length(centerline)
     if length < p.min_length_px:
         raise ReconstructionError(f"the traced centreline is too short ({length:.1f} px, need {p.min_length_px:g})")
-    if p.keypoints is not None:
-        centerline = resample_polyline(centerline, count=p.keypoints)
-    else:
-        centerline = resample_polyline(centerline, p.spacing_px)
+    centerline = output_sampling(centerline, p)
     end = centerline[-1].copy()
     return Trace(
         centerline=centerline,
@@ -244,6 +241,14 @@ def finish(
         contour=contour.astype(np.float64),
         front=np.zeros((0, 2)) if front is None else front.astype(np.float64),
     )
+
+
+def output_sampling(centerline: np.ndarray, p: TracerParams) -> np.ndarray:
+    """A centreline resampled as the tracers output it: ``keypoints`` points if set, else one
+    every ``spacing_px``."""
+    if p.keypoints is not None:
+        return resample_polyline(centerline, count=p.keypoints)
+    return resample_polyline(centerline, p.spacing_px)
 
 
 def start_at(centerline: np.ndarray, tip: np.ndarray, ahead_px: float = 5.0, clear_px: float = 3.0) -> np.ndarray:

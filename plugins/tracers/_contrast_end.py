@@ -177,12 +177,13 @@ def move_end(centerline: np.ndarray, arc: float) -> np.ndarray:
 
 
 def blend_end(
-    centerline: np.ndarray, image: np.ndarray, *, weight: float, max_shift_px: float = 20.0, spacing: float = 1.0,
-    **kwargs,
+    centerline: np.ndarray, image: np.ndarray, *, weight: float, max_shift_px: float = 20.0,
+    spacing: float | None = 1.0, **kwargs,
 ) -> np.ndarray | None:
     """The centreline with its end moved ``weight`` of the way to `contrast_end` (``kwargs``
-    passed on), resampled at ``spacing``; None where the contrast end cannot be read or lies
-    more than ``max_shift_px`` from the centreline's end (two different things were measured)."""
+    passed on), resampled at ``spacing`` (None: as `move_end` leaves it); None where the contrast
+    end cannot be read or lies more than ``max_shift_px`` from the centreline's end (two
+    different things were measured)."""
     line = np.asarray(centerline, dtype=np.float64).reshape(-1, 2)
     end = contrast_end(line, image, **kwargs)
     if end is None:
@@ -193,4 +194,5 @@ def blend_end(
     arc = length + weight * (end - length)
     if arc <= 1.0:
         return None
-    return resample_polyline(move_end(line, arc), spacing)
+    moved = move_end(line, arc)
+    return moved if spacing is None else resample_polyline(moved, spacing)

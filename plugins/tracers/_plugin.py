@@ -14,7 +14,7 @@ from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
 from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
-from ._common import Trace, TracerParams, reached_window, valid_region
+from ._common import Trace, TracerParams, output_sampling, reached_window, valid_region
 from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
@@ -170,9 +170,7 @@ def appearance_cut(
     rows_apart = params.appearance_deep_row_px if all(deep.values()) else params.appearance_row_px
     if abs(cut["left"][-1, 1] - cut["right"][-1, 1]) > rows_apart:
         return {}
-    if params.keypoints is not None:
-        return {view: resample_polyline(line, count=params.keypoints) for view, line in cut.items()}
-    return {view: resample_polyline(line, params.spacing_px) for view, line in cut.items()}
+    return {view: output_sampling(line, params) for view, line in cut.items()}
 
 
 def contrast_ends(
@@ -189,13 +187,11 @@ def contrast_ends(
         if v.image is None:
             continue
         line = blend_end(np.asarray(centerlines[view], np.float64) - v.offset, v.image, weight=params.end_contrast_weight,
-                         max_shift_px=params.end_contrast_max_shift_px, spacing=params.spacing_px,
+                         max_shift_px=params.end_contrast_max_shift_px, spacing=None,
                          inset=v.params.end_contrast_inset, offset_px=v.params.end_contrast_offset_px)
         if line is None or polyline_length(line) < params.min_length_px:
             continue
-        if params.keypoints is not None:
-            line = resample_polyline(line, count=params.keypoints)
-        moved[view] = line + v.offset
+        moved[view] = output_sampling(line, params) + v.offset
     return moved
 
 
