@@ -26,6 +26,7 @@ def _packages() -> list[str]:
 # One line per native module: Pybind11Extension("suturekit.<dotted>", ["<source>.cpp"]).
 EXTENSIONS = [
     Pybind11Extension("suturekit.plugins.solvers._fmm", ["plugins/solvers/_fmm.cpp"], cxx_std=17, extra_compile_args=["-O3"]),
+    Pybind11Extension("suturekit.plugins.matchers._photometric", ["plugins/matchers/_photometric.cpp"], cxx_std=17, extra_compile_args=["-O3", "-pthread"], extra_link_args=["-pthread"]),
     Pybind11Extension("suturekit.plugins.filters._vesselness", ["plugins/filters/_vesselness.cpp"], cxx_std=17, extra_compile_args=["-O3", "-fno-math-errno", "-fno-trapping-math"]),
 ]
 

@@ -64,6 +64,7 @@ from suturekit.framework.hookspecs import hookimpl
 from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
 
+from . import _photometric
 from .photometric import refine_along_rows, refine_disparity, repair_disparity
 from .polyline import (
     arc_length,
@@ -232,6 +233,7 @@ def ordered_chain(
     *,
     max_disparity_step: float,
     max_disparity_slope: float,
+    native: bool = True,
 ) -> np.ndarray:
     """Choose at most one candidate per left point: the chain with the most pairs whose right arc
     lengths increase strictly with the left index and whose disparity changes smoothly, then the
@@ -244,11 +246,17 @@ def ordered_chain(
     thread's disparity is continuous along it, a crossing with another part of the thread is
     not. The chain's cost adds, per pair, ``cost`` and the disparity change as a fraction of what
     is allowed. Dynamic programming over the candidates, O(C^2) vectorised. Returns the chosen
-    candidates' indices in order.
+    candidates' indices in order. ``native``: the compiled loop (`_photometric.ordered_chain`, the
+    same arithmetic in the same order: the same chain bit for bit), else numpy's.
     """
     n = len(left_index)
     if n == 0:
         return np.empty(0, dtype=np.intp)
+    if native:
+        return _photometric.ordered_chain(
+            np.asarray(left_index, dtype=np.int64), left_arc, right_arc, disparity, cost,
+            float(max_disparity_step), float(max_disparity_slope),
+        ).astype(np.intp, copy=False)
     # One more pair outweighs any total cost saving (each pair adds at most 1 + 1).
     reward = 10.0
     best = np.empty(n)

@@ -39,9 +39,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from suturekit.framework.imageops import sample_cubic, to_float
 
+from . import _photometric
 from .polyline import arc_length
 
 
@@ -73,16 +75,39 @@ def _strips(centres: np.ndarray, tangent: np.ndarray, along_px: float, across_px
     return (centres[:, None, :] + a[None, :, None] * tangent[:, None, :] + b[None, :, None] * normal[:, None, :]).astype(np.float32)
 
 
-def _zero_mean_ssd(candidate: np.ndarray, reference: np.ndarray, energy: np.ndarray) -> np.ndarray:
-    """sum (c - mean c - r)^2 over each strip's P samples and C channels, for ``candidate``
-    (N, K, P, C) against ``reference`` (N, P, C, zero mean, ``energy`` its sum of squares), as
-    sum c^2 - (sum c)^2 / P - 2 sum c r + sum r^2: no temporaries of the samples' size (N, K)."""
-    size = candidate.shape[2]
-    cost = np.einsum("nkpc,nkpc->nk", candidate, candidate)
-    cost -= np.square(np.einsum("nkpc->nkc", candidate)).sum(axis=2) / np.float32(size)
-    cost -= 2.0 * np.einsum("nkpc,npc->nk", candidate, reference, optimize=True)
-    cost += energy[:, None]
-    return cost
+def shifted_costs(
+    right: np.ndarray, points: np.ndarray, shifts: np.ndarray, reference: np.ndarray, offsets: np.ndarray | None = None,
+    *, native: bool = True,
+) -> np.ndarray:
+    """The zero-mean squared difference of each strip with the right image shifted along the row.
+
+    ``right`` (HxW[xC] float32: the right image or a crop of it), ``points`` (N, P, 2: each
+    strip's sample points, in ``right``'s pixels), ``shifts`` (N, K: each strip's disparities to
+    try), ``reference`` (N, P[, C]: the strip's left samples, each channel's mean over the strip
+    taken out), ``offsets`` (N, P, optional: a disparity per sample, added to every shift). The
+    right image is sampled at (x - offset - shift, y) by cubic convolution (a = -0.75, edges
+    replicated) and each channel's mean over the strip taken out of those samples v: returns
+    sum (v - mean v - reference)^2 over the samples and channels, (N, K). ``native``: the compiled loop (`_photometric.shifted_ssd`: the
+    kernel's exact weights, double sums, no (N, K, P, C) array; as many threads as OpenCV is
+    allowed, `cv2.getNumThreads`; float64); else the numpy reference (`sample_cubic`, whose
+    cv2.remap rounds the positions to 1/32 px; float32), which agrees to about 1e-4 of the costs'
+    size."""
+    points = np.ascontiguousarray(points, dtype=np.float32)
+    n, size = points.shape[:2]
+    shifts = np.asarray(shifts, dtype=np.float64).reshape(n, -1)
+    reference = np.asarray(reference, dtype=np.float32).reshape(n, size, -1)
+    if native:
+        return _photometric.shifted_ssd(np.ascontiguousarray(right, dtype=np.float32), points,
+                                        None if offsets is None else np.asarray(offsets, dtype=np.float64).reshape(n, size),
+                                        shifts, reference, max(1, cv2.getNumThreads()))
+    total = shifts[:, :, None] if offsets is None else np.asarray(offsets, dtype=np.float64).reshape(n, 1, size) + shifts[:, :, None]
+    moved = np.repeat(points[:, None], shifts.shape[1], axis=1)
+    moved[..., 0] -= total.astype(np.float32)
+    candidate = sample_cubic(right, moved).reshape(n, shifts.shape[1], size, -1)  # (N, K, P, C)
+    candidate -= _mean_over_patch(candidate)
+    candidate -= reference[:, None]
+    candidate *= candidate
+    return candidate.reshape(n, shifts.shape[1], -1).sum(axis=2)
 
 
 def _parabola(cost: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -128,6 +153,7 @@ def refine_disparity(
     min_slope: float = 0.3,
     wide_search_px: float | None = None,
     wide_ratio: float = 0.4,
+    native: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity at each left point (rectified (x, y), ordered along the thread) measured by
     comparing the two rectified images, starting from ``disparity`` (the row matches').
@@ -144,6 +170,7 @@ def refine_disparity(
     Returns (disparity, measured): ``measured`` is True where the images gave the disparity;
     elsewhere the correction (new minus given) is interpolated along the thread from the
     measured points (the given disparity is returned unchanged when fewer than two are).
+    ``native``: the differences by the compiled loop, else by numpy (`shifted_costs`).
     """
     all_points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     all_given = np.asarray(disparity, dtype=np.float64).reshape(-1)
@@ -177,14 +204,7 @@ def refine_disparity(
         """The difference of each of ``rows``' patches with the right image at each shift
         (``shifts`` (K,) for all, or (len(rows), K) each): (len(rows), K)."""
         shifts = np.broadcast_to(shifts, (len(rows), shifts.shape[-1]))
-        # every shifted patch at once: (n, K, P) sample points in the right image
-        moved = np.repeat(patch[rows][:, None], shifts.shape[1], axis=1)
-        moved[..., 0] -= (given[rows][:, None] + shifts).astype(np.float32)[..., None]
-        candidate = sample_cubic(right_crop, moved)  # (n, K, P[, C])
-        candidate -= _mean_over_patch(candidate)
-        candidate -= reference[rows][:, None]
-        candidate *= candidate
-        return candidate.reshape(len(rows), shifts.shape[1], -1).sum(axis=2)
+        return shifted_costs(right_crop, patch[rows], given[rows][:, None] + shifts, reference[rows], native=native)
 
     everyone = np.arange(len(points))
     cost = costs(everyone, narrow)
@@ -263,6 +283,7 @@ def refine_along_rows(
     min_contrast: float = 15.0,
     noise: float = 1.0 / 255.0,
     min_run_px: float = 6.0,
+    native: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The disparity across the stretches along the rows that `refine_disparity` could not
     measure (between ``measured`` points), from the images, with patches long enough to see the
@@ -281,7 +302,7 @@ def refine_along_rows(
     at least ``min_contrast`` times the best one's (and the best one's taken as at least what
     ``noise`` per sample gives), and the minimum strict and inside the search. Returns
     (disparity, looked): ``looked`` marks the points in such stretches (more than ``min_gap_px``
-    of arc between measured points); nothing else changes."""
+    of arc between measured points); nothing else changes. ``native``: as `shifted_costs`."""
     points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
     out = np.asarray(disparity, dtype=np.float64).reshape(-1).copy()
     measured = np.asarray(measured, dtype=bool).reshape(-1)
@@ -326,7 +347,6 @@ def refine_along_rows(
     size = local.shape[1]
     reference = sample_cubic(left_crop, local).reshape(len(centres), size, -1)  # (N, P, C)
     reference -= reference.mean(axis=1, keepdims=True)
-    energy = np.einsum("npc,npc->n", reference, reference)
     rows = np.arange(len(centres))
     # two patches that differ by noise of ``noise`` per sample differ by about this much: a
     # best match below it is no better than one at it (noiseless pictures of a straight thread
@@ -335,10 +355,8 @@ def refine_along_rows(
     for _ in range(iterations):
         along_disparity = np.interp(s, arc, out)  # (N, A): the current estimate along each patch
         offsets = np.repeat(along_disparity[:, :, None], len(across), axis=2).reshape(len(centres), -1)
-        moved = np.repeat(local[:, None], len(shifts), axis=1)
-        moved[..., 0] -= (offsets[:, None, :] + shifts[None, :, None]).astype(np.float32)
-        candidate = sample_cubic(right_crop, moved).reshape(len(centres), len(shifts), size, -1)  # (N, K, P, C)
-        cost = _zero_mean_ssd(candidate, reference, energy)
+        cost = shifted_costs(right_crop, local, np.broadcast_to(shifts, (len(centres), len(shifts))), reference, offsets,
+                             native=native)
         best, i, offset, strict = _least_cost(cost)
         found = shifts[i] + offset * step_px
         ok = strict & (cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor))
@@ -449,13 +467,14 @@ def disparity_path(
 
 def strip_costs(
     left_image: np.ndarray, right_image: np.ndarray, centres: np.ndarray, tangent: np.ndarray, shifts: np.ndarray,
-    *, along_px: float = 6.0, across_px: float = 4.0, chunk: int = 16,
+    *, along_px: float = 6.0, across_px: float = 4.0, chunk: int = 16, native: bool = True,
 ) -> np.ndarray:
     """The normalised difference between the strip round each left point of ``centres`` (N, 2;
     ``tangent`` its unit direction along the thread, ``along_px`` either way along it and
     ``across_px`` across) and the right image shifted left by each of that point's ``shifts``
     (N, K disparities): the zero-mean squared difference over the strip and the channels
-    divided by the left strip's own energy, so 0 alike and about 1-2 unrelated (N, K)."""
+    divided by the left strip's own energy, so 0 alike and about 1-2 unrelated (N, K).
+    ``native``: as `shifted_costs` (the numpy reference takes ``chunk`` shifts at a time)."""
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     shifts = np.asarray(shifts, dtype=np.float64).reshape(len(centres), -1)
     patch = _strips(centres, tangent, along_px, across_px)
@@ -470,14 +489,11 @@ def strip_costs(
     reference -= reference.mean(axis=1, keepdims=True)
     energy = np.einsum("npc,npc->n", reference, reference)
     scale = 1.0 / np.maximum(energy, 1e-6 * reference[0].size)
-    size = patch.shape[1]
+    if native:
+        return shifted_costs(right_crop, patch, shifts, reference) * scale[:, None]
     costs = np.empty(shifts.shape)
-    for k0 in range(0, shifts.shape[1], chunk):
-        part = shifts[:, k0:k0 + chunk].astype(np.float32)  # (N, k)
-        moved = np.repeat(patch[:, None], part.shape[1], axis=1)
-        moved[..., 0] -= part[:, :, None]
-        candidate = sample_cubic(right_crop, moved).reshape(len(centres), part.shape[1], size, -1)
-        costs[:, k0:k0 + chunk] = _zero_mean_ssd(candidate, reference, energy) * scale[:, None]
+    for k0 in range(0, shifts.shape[1], chunk):  # a few shifts at a time: the samples of all would be large
+        costs[:, k0:k0 + chunk] = shifted_costs(right_crop, patch, shifts[:, k0:k0 + chunk], reference, native=False) * scale[:, None]
     return costs
 
 
