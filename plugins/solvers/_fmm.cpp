@@ -879,6 +879,88 @@ py::tuple front_walk(TimeArray time, int64_t x, int64_t y, int64_t chi, int64_t 
 
 }  // namespace
 
+// The detours of a traced pixel path (tracers._detour.find_detours, which this follows operation
+// for operation, so the detours are the numpy reference's): for each start i (after the last
+// detour taken) the farthest j within ``reach`` points whose chord is min_chord..max_chord long,
+// whose path between is at most max_arc and at least min_ratio times the chord plus min_extra,
+// whose chord points within acos(cos_max) of the heading over the ``heading`` points before i and
+// after j, and whose chord's straight 8-connected run (tracers._walk.line_runs) lies on the mask.
+// Returns (K, 2) int64 (i, j) pairs in order.
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+py::array_t<int64_t> find_detours(OffsetArray path, MaskArray on_thread, double max_chord, double max_arc, double min_chord,
+                                  double min_ratio, double min_extra, double cos_max, int64_t heading) {
+  if (path.ndim() != 2 || path.shape(1) != 2) throw std::invalid_argument("path must be (N, 2)");
+  if (on_thread.ndim() != 2) throw std::invalid_argument("on_thread must be a 2-D mask");
+  if (heading < 0) throw std::invalid_argument("heading must be >= 0");
+  const int64_t n = path.shape(0), h = on_thread.shape(0), w = on_thread.shape(1);
+  const int64_t* p = path.data();
+  const uint8_t* mask = on_thread.data();
+  std::vector<int64_t> found;
+  {
+    py::gil_scoped_release release;
+    if (n >= 2 * heading + 3) {
+      std::vector<double> arc(n, 0.0);
+      for (int64_t k = 1; k < n; ++k) {
+        arc[k] = arc[k - 1] + std::hypot(static_cast<double>(p[2 * k]) - static_cast<double>(p[2 * k - 2]),
+                                         static_cast<double>(p[2 * k + 1]) - static_cast<double>(p[2 * k - 1]));
+      }
+      const int64_t reach = std::min<int64_t>(std::lower_bound(arc.begin(), arc.end(), max_arc) - arc.begin() + 1, n - 1);
+      auto aligned = [&](double ux, double uy, int64_t a, int64_t b) {  // the heading from point a to point b
+        const double hx = static_cast<double>(p[2 * b]) - static_cast<double>(p[2 * a]);
+        const double hy = static_cast<double>(p[2 * b + 1]) - static_cast<double>(p[2 * a + 1]);
+        const double norm = std::max(std::hypot(hx, hy), 1e-12);
+        return (ux * hx + uy * hy) / norm >= cos_max;
+      };
+      auto chord_on = [&](int64_t a, int64_t b) {
+        const int64_t x0 = p[2 * a], y0 = p[2 * a + 1], dx = p[2 * b] - x0, dy = p[2 * b + 1] - y0;
+        const int64_t steps = std::max(std::abs(dx), std::abs(dy)), count = std::max<int64_t>(steps, 1);
+        for (int64_t k = 0; k <= steps; ++k) {
+          const double t = static_cast<double>(k) / static_cast<double>(count);
+          const int64_t x = static_cast<int64_t>(std::floor(static_cast<double>(x0) + t * static_cast<double>(dx) + 0.5));
+          const int64_t y = static_cast<int64_t>(std::floor(static_cast<double>(y0) + t * static_cast<double>(dy) + 0.5));
+          if (x < 0 || y < 0 || x >= w || y >= h || !mask[y * w + x]) return false;
+        }
+        return true;
+      };
+      const double far_squared = (max_chord + 1e-6) * (max_chord + 1e-6) + 1e-6;
+      const double near_squared = min_chord > 1e-6 ? (min_chord - 1e-6) * (min_chord - 1e-6) - 1e-6 : -1.0;
+      int64_t next_free = 0;
+      for (int64_t i = heading; i < n - heading; ++i) {
+        if (i < next_free) continue;
+        for (int64_t step = reach; step >= 1; --step) {  // the farthest j first
+          const int64_t j = i + step;
+          if (j >= n - heading) continue;
+          const double span = arc[j] - arc[i];
+          if (!(span <= max_arc)) continue;
+          const double cx = static_cast<double>(p[2 * j]) - static_cast<double>(p[2 * i]);
+          const double cy = static_cast<double>(p[2 * j + 1]) - static_cast<double>(p[2 * i + 1]);
+          // the chord's squared length is exact (integer pixels): a margin-wide test first, so
+          // that hypot runs only near and inside the allowed lengths (its results decide)
+          const double squared = cx * cx + cy * cy;
+          if (squared > far_squared || squared < near_squared) continue;
+          if (min_ratio > 0.0) {  // and the stretch long enough for the chord: length <= (span - min_extra) / min_ratio
+            const double longest = (span - min_extra) / min_ratio;
+            if (longest < -1e-6 || squared > (longest + 1e-6) * (longest + 1e-6) + 1e-6) continue;
+          }
+          const double length = std::hypot(cx, cy);
+          if (!(length >= min_chord && length <= max_chord && span >= min_ratio * length + min_extra)) continue;
+          const double ux = cx / std::max(length, 1e-12), uy = cy / std::max(length, 1e-12);
+          if (!aligned(ux, uy, i - heading, i) || !aligned(ux, uy, j, j + heading) || !chord_on(i, j)) continue;
+          found.push_back(i);
+          found.push_back(j);
+          next_free = j;
+          break;
+        }
+      }
+    }
+  }
+  py::array_t<int64_t> out({static_cast<py::ssize_t>(found.size() / 2), static_cast<py::ssize_t>(2)});
+  std::copy(found.begin(), found.end(), out.mutable_data());
+  return out;
+}
+#pragma GCC pop_options
+
 PYBIND11_MODULE(_fmm, m) {
   m.doc() = "Fast marching (FMM, eq. 13-14, 19) and multistencil fast marching (MFMM, eq. 15-21)";
   m.def("march", &march, py::arg("speed"), py::arg("sources"), py::arg("scheme"),
@@ -909,4 +991,8 @@ reached). The GIL is released while walking.)doc");
         R"doc(Front propagation's loop (see tracers._walk.front_propagation): returns (path (N, 2)
 int64 from the start, turning index, reason: 0 max-steps, 1 turning, 2 left-thread, 3 dead-end,
 ridge level (NaN without one)). The GIL is released while walking.)doc");
+  m.def("find_detours", &find_detours, py::arg("path"), py::arg("on_thread"), py::arg("max_chord"), py::arg("max_arc"),
+        py::arg("min_chord"), py::arg("min_ratio"), py::arg("min_extra"), py::arg("cos_max"), py::arg("heading"),
+        R"doc(tracers._detour.find_detours's search: path (N, 2) int64 pixels, on_thread HxW uint8 (nonzero:
+on the thread); returns the detours as (K, 2) int64 (i, j) index pairs. The GIL is released.)doc");
 }

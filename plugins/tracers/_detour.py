@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from suturekit.plugins.solvers import _fmm
+
 from ._walk import join_pixels, line_runs
 
 
@@ -37,6 +39,7 @@ def find_detours(
     min_extra_px: float = 4.0,
     max_angle_deg: float = 30.0,
     heading_px: int = 8,
+    native: bool = True,
 ) -> list[tuple[int, int]]:
     """The detours of a pixel path, as (i, j) index pairs, in order and not overlapping.
 
@@ -45,12 +48,20 @@ def find_detours(
     ``min_ratio`` times the chord plus ``min_extra_px``, the chord points within
     ``max_angle_deg`` of the path's heading over the ``heading_px`` points before i and after j,
     and every pixel of the chord is on ``on_thread`` (bool map, e.g. the gap-bridged mask). From
-    each i the longest such detour is taken, and the search goes on after its j.
+    each i the longest such detour is taken, and the search goes on after its j. ``native``: the
+    search in the solver's compiled extension (`_fmm.find_detours`, the same arithmetic in the
+    same order: the same detours), else the numpy reference below.
     """
     path = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     n = len(path)
     if n < 2 * heading_px + 3:
         return []
+    cos_max = np.cos(np.radians(max_angle_deg))
+    if native:
+        mask = np.ascontiguousarray(on_thread, dtype=bool).view(np.uint8)
+        found = _fmm.find_detours(np.ascontiguousarray(path), mask, float(max_chord_px), float(max_arc_px), float(min_chord_px),
+                                  float(min_ratio), float(min_extra_px), float(cos_max), int(heading_px))
+        return [(int(a), int(b)) for a, b in found]
     points = path.astype(np.float64)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
     reach = int(np.searchsorted(arc, max_arc_px)) + 1  # the most points a detour spans
@@ -70,7 +81,6 @@ def find_detours(
     rows, cols = np.nonzero(ok)
     starts, stops = i[rows, 0], j[rows, cols]
     chord, length = chord[rows, cols], length[rows, cols]
-    cos_max = np.cos(np.radians(max_angle_deg))
     unit = chord / np.maximum(length, 1e-12)[:, None]
 
     def aligned(heading: np.ndarray) -> np.ndarray:

@@ -98,3 +98,27 @@ def test_chords_on_reads_exactly_the_pixels_join_pixels_draws():
     got = _chords_on(starts, stops, on_thread, batch=64)
     assert list(got) == expected
     assert 0 < sum(expected) < len(expected)
+
+
+def wandering_path(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A random walk that keeps swinging aside and back (many detours and near-misses), and a
+    random blotchy mask over its surroundings."""
+    rng = np.random.default_rng(seed)
+    heading = np.cumsum(rng.normal(0.0, 0.35, 400)) * 0.3
+    wiggle = 6.0 * np.sin(np.arange(400) / rng.uniform(3.0, 9.0)) * (rng.random(400) < 0.6)
+    points = np.column_stack([20 + np.cumsum(np.cos(heading)) * 0.9, 100 + np.cumsum(np.sin(heading)) * 0.9 + wiggle])
+    path = pixel_path(points)
+    path -= path.min(axis=0) - 10  # inside the mask
+    shape = (int(path[:, 1].max()) + 20, int(path[:, 0].max()) + 20)
+    mask = rng.random(shape) < 0.93
+    return path, mask
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_compiled_search_finds_the_numpy_references_detours(seed):
+    path, mask = wandering_path(seed)
+    for options in ({}, {"max_chord_px": 30.0, "min_ratio": 1.05, "max_angle_deg": 50.0}, {"heading_px": 3}):
+        native = find_detours(path, mask, **options)
+        assert native == find_detours(path, mask, **options, native=False)
+        assert all(isinstance(i, int) and isinstance(j, int) for i, j in native)
+    assert find_detours(path, np.ones(mask.shape, bool), max_angle_deg=60.0)  # the walks have detours to find
