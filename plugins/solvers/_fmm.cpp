@@ -879,6 +879,42 @@ py::tuple front_walk(TimeArray time, int64_t x, int64_t y, int64_t chi, int64_t 
 
 }  // namespace
 
+// The upwind slope of the arrival map at pixels (tracers._walk.arrival_slope, operation for
+// operation): the largest (M(p) - M(q)) / |p - q| over the 8-neighbours q that the front reached
+// (0 if none is lower), inf where M(p) itself is not finite; NaN propagates as numpy's maximum.
+py::array_t<double> arrival_slope(TimeArray time, OffsetArray xs, OffsetArray ys) {
+  if (time.ndim() != 2) throw std::invalid_argument("time must be a 2-D array");
+  if (xs.size() != ys.size()) throw std::invalid_argument("xs and ys must have one value each per pixel");
+  const int64_t h = time.shape(0), w = time.shape(1), n = xs.size();
+  const auto m = time.unchecked<2>();
+  const int64_t* px = xs.data();
+  const int64_t* py = ys.data();
+  for (int64_t k = 0; k < n; ++k) {
+    if (px[k] < 0 || py[k] < 0 || px[k] >= w || py[k] >= h) throw std::invalid_argument("a pixel outside the map");
+  }
+  py::array_t<double> out(static_cast<py::ssize_t>(n));
+  double* slope = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    static constexpr int64_t kDx[8] = {1, 1, 0, -1, -1, -1, 0, 1};
+    static constexpr int64_t kDy[8] = {0, 1, 1, 1, 0, -1, -1, -1};
+    const double diagonal = std::hypot(1.0, 1.0);
+    for (int64_t k = 0; k < n; ++k) {
+      const int64_t x = px[k], y = py[k];
+      const double here = m(y, x);
+      double best = 0.0;
+      for (int d = 0; d < 8; ++d) {
+        const int64_t nx = x + kDx[d], ny = y + kDy[d];
+        const double there = (nx >= 0 && nx < w && ny >= 0 && ny < h) ? m(ny, nx) : kInf;
+        const double fall = std::isfinite(there) ? (here - there) / (kDx[d] != 0 && kDy[d] != 0 ? diagonal : 1.0) : 0.0;
+        best = (std::isnan(best) || std::isnan(fall)) ? std::numeric_limits<double>::quiet_NaN() : std::max(best, fall);
+      }
+      slope[k] = std::isfinite(here) ? best : kInf;
+    }
+  }
+  return out;
+}
+
 // The detours of a traced pixel path (tracers._detour.find_detours, which this follows operation
 // for operation, so the detours are the numpy reference's): for each start i (after the last
 // detour taken) the farthest j within ``reach`` points whose chord is min_chord..max_chord long,
@@ -991,6 +1027,9 @@ reached). The GIL is released while walking.)doc");
         R"doc(Front propagation's loop (see tracers._walk.front_propagation): returns (path (N, 2)
 int64 from the start, turning index, reason: 0 max-steps, 1 turning, 2 left-thread, 3 dead-end,
 ridge level (NaN without one)). The GIL is released while walking.)doc");
+  m.def("arrival_slope", &arrival_slope, py::arg("time"), py::arg("xs"), py::arg("ys"),
+        R"doc(tracers._walk.arrival_slope: the upwind slope of the arrival map at the pixels (xs, ys) (int64,
+inside the map); float64, inf where the map is not finite. The GIL is released.)doc");
   m.def("find_detours", &find_detours, py::arg("path"), py::arg("on_thread"), py::arg("max_chord"), py::arg("max_arc"),
         py::arg("min_chord"), py::arg("min_ratio"), py::arg("min_extra"), py::arg("cos_max"), py::arg("heading"),
         R"doc(tracers._detour.find_detours's search: path (N, 2) int64 pixels, on_thread HxW uint8 (nonzero:

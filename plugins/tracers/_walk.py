@@ -273,16 +273,20 @@ def descent_path(time: np.ndarray, start: np.ndarray | tuple[float, float]) -> n
     return _fmm.descent_walk(time, x, y)[::-1].copy()  # the loop is the extension's
 
 
-def arrival_slope(time: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+def arrival_slope(time: np.ndarray, xs: np.ndarray, ys: np.ndarray, *, native: bool = True) -> np.ndarray:
     """The upwind slope of the arrival map at the given pixels: the largest fall
     (M(p) - M(q)) / |p - q| to an 8-neighbour q. By the eikonal equation (eq. 12, ‖∇M‖ = P̃)
     this is the potential the front crossed the pixel with, so it tells the thread (quick, small
     slope) from the background and the thread's blurred rim (slow) without the potential image.
+    ``native``: the solver extension's loop (`_fmm.arrival_slope`, the same arithmetic: the same
+    slopes), else numpy's below.
     """
     time = np.asarray(time, dtype=np.float64)
     h, w = time.shape
     xs = np.asarray(xs, dtype=np.int64)
     ys = np.asarray(ys, dtype=np.int64)
+    if native:
+        return _fmm.arrival_slope(time, xs.reshape(-1), ys.reshape(-1)).reshape(xs.shape)
     here = time[ys, xs]
     slope = np.zeros(len(xs))
     for (dx, dy), length in zip(_OFFSETS, _STEP_LENGTH):

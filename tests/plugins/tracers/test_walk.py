@@ -160,3 +160,18 @@ def test_bad_inputs():
         front_propagation(band_map(), (60, 10))
     with pytest.raises(ValueError, match="chi"):
         front_propagation(band_map(), (5, 10), chi=0)
+
+
+def test_the_compiled_arrival_slope_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(3)
+    time = np.cumsum(rng.uniform(0.0, 3.0, (40, 50)), axis=1) + rng.uniform(0.0, 1.0, (40, 1))
+    time[rng.random(time.shape) < 0.15] = np.inf  # never reached
+    time[:2] = np.inf
+    ys, xs = np.mgrid[0:40, 0:50]
+    xs, ys = xs.ravel(), ys.ravel()  # every pixel: the edges, unreached pixels and their neighbours
+    native = arrival_slope(time, xs, ys)
+    reference = arrival_slope(time, xs, ys, native=False)
+    assert np.array_equal(native, reference)
+    assert np.isinf(native).sum() > 100 and (np.isfinite(native) & (native > 0)).sum() > 1000
+    with pytest.raises(ValueError, match="outside"):
+        arrival_slope(time, np.array([50]), np.array([0]))
