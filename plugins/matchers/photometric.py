@@ -87,11 +87,12 @@ def shifted_costs(
     taken out), ``offsets`` (N, P, optional: a disparity per sample, added to every shift). The
     right image is sampled at (x - offset - shift, y) by cubic convolution (a = -0.75, edges
     replicated) and each channel's mean over the strip taken out of those samples v: returns
-    sum (v - mean v - reference)^2 over the samples and channels, (N, K). ``native``: the compiled loop (`_photometric.shifted_ssd`: the
-    kernel's exact weights, double sums, no (N, K, P, C) array; as many threads as OpenCV is
-    allowed, `cv2.getNumThreads`; float64); else the numpy reference (`sample_cubic`, whose
-    cv2.remap rounds the positions to 1/32 px; float32), which agrees to about 1e-4 of the costs'
-    size."""
+    sum (v - mean v - reference)^2 over the samples and channels, (N, K).
+
+    ``native``: the compiled loop (`_photometric.shifted_ssd`: the kernel's exact weights, double
+    sums, no (N, K, P, C) array; as many threads as OpenCV is allowed, `cv2.getNumThreads`;
+    float64); else the numpy reference (`sample_cubic`, whose cv2.remap rounds the positions to
+    1/32 px; float32), which agrees to about 1e-4 of the costs' size."""
     points = np.ascontiguousarray(points, dtype=np.float32)
     n, size = points.shape[:2]
     shifts = np.asarray(shifts, dtype=np.float64).reshape(n, -1)
