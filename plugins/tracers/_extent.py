@@ -174,6 +174,8 @@ def appearance_run(
     reference: float = 0.8,
     two_sided: bool = False,
     deep_level: float | None = None,
+    step: float | None = None,
+    step_px: int = 15,
 ) -> tuple[int, bool] | None:
     """(the index of the last centreline point before a final stretch that no longer looks like
     the thread, whether that stretch is a deep run: see ``deep_level``), or None when the
@@ -220,11 +222,41 @@ def appearance_run(
     while start > 0 and low[start - 1]:
         start -= 1
     if n - start < run_px or start < before_px:
-        return None
+        return _step_down(match, step, step_px, before_px, min_before) if step is not None else None
     deep = deep_level is not None and n - start >= before_px and float(np.median(match[start:])) <= deep_level
     if not deep and float(np.median(match[start - before_px : start])) < min_before:
-        return None
+        return _step_down(match, step, step_px, before_px, min_before) if step is not None else None
     return start - 1, deep
+
+
+def _step_down(match: np.ndarray, step: float, step_px: int, before_px: int, min_before: float,
+               dip: float = 0.5, max_share: float = 0.25, max_unsteady: float = 0.2) -> tuple[int, bool] | None:
+    """The end before a gap and a final stretch that looks like another line, fainter than the
+    thread (a clutter stroke touching its end): the earliest point g where the match dips to at
+    most ``dip`` (within 2 px), the ``before_px`` points before the dip match the thread (median
+    at least ``min_before``), and the points after it, at least ``step_px`` and at most
+    ``max_share`` of the centreline, match at least ``dip`` at the median but at most ``step``
+    times the stretch before for three quarters of them, while at most ``max_unsteady`` of the
+    points before the dip match that little (a thread whose own contrast swings as much, a dim
+    one fading towards its end, is left alone). Returns (the last point before the dip, False),
+    or None."""
+    n = len(match)
+    for g in range(before_px + 2, n - step_px - 2):
+        if float(np.min(match[g - 2 : g + 3])) > dip:
+            continue
+        after = match[g + 3 :]
+        if len(after) > max_share * n:
+            continue
+        before = float(np.median(match[g - 2 - before_px : g - 2]))
+        if before < min_before or float(np.median(after)) < dip or float(np.percentile(after, 75)) > step * before:
+            continue
+        if float(np.mean(match[: g - 2] < step * before)) > max_unsteady:
+            continue  # the thread's own contrast swings as much: a dim thread fading, not another line
+        last = g - 2
+        while last > 0 and match[last] < 0.5 * (before + dip):
+            last -= 1
+        return last, False
+    return None
 
 
 def appearance_extent(centerline: np.ndarray, image: np.ndarray, **kwargs) -> int | None:

@@ -159,7 +159,8 @@ def appearance_cut(
         halfwidth = thread_halfwidth(line, v.response)
         run = appearance_run(line, v.image, halfwidth=halfwidth, level=params.appearance_level,
                              two_sided=params.appearance_two_sided, reference=params.appearance_reference,
-                             deep_level=params.appearance_deep_level, min_consistency=params.appearance_min_consistency)
+                             deep_level=params.appearance_deep_level, min_consistency=params.appearance_min_consistency,
+                             step=params.appearance_step)
         if run is None:
             return {}
         last, deep[view] = run

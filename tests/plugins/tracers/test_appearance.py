@@ -159,18 +159,18 @@ def test_cut_at_arc_interpolates_the_last_point():
     assert np.array_equal(cut_at_arc(square, 0.0), square[:1])
 
 
-def _views(faint_in=("left", "right"), disparity=30.0, beyond=0.3, painted_to=None):
+def _views(faint_in=("left", "right"), disparity=30.0, beyond=0.3, painted_to=None, gap_px=0.0):
     """Both views of a diagonal thread that ends at x = 100 (left view) while its line carries on,
     as faint in the image as ``faint_in`` says (``beyond`` of the thread's contrast; elsewhere as
     strong as the thread), to x = 130; the filter response is as strong along all of it (it
     saturates). ``painted_to``: where each view's thread stops in the image instead (x in the
-    left view's frame, by view)."""
+    left view's frame, by view); ``gap_px``: the faint line starts that far (in x) past it."""
     whole = np.vstack([line([30.0, 10.0], [100.0, 45.0]), line([100.0, 45.0], [130.0, 60.0])[1:]])
     inputs = {}
     for view, shift in (("left", 0.0), ("right", disparity)):
         end = (painted_to or {}).get(view, 100.0)
         thread = line([30.0, 10.0], [end, 10.0 + 0.5 * (end - 30.0)])
-        beyond_end = line(list(thread[-1]), [130.0, 60.0])
+        beyond_end = line([end + gap_px, 10.0 + 0.5 * (end + gap_px - 30.0)], [130.0, 60.0])
         t, b, w = thread - [shift, 0.0], beyond_end - [shift, 0.0], whole - [shift, 0.0]
         response = ridge_response((80, 160), dense_polyline(w, 0.1), 1.2)
         tip = t[0].copy()
@@ -218,3 +218,57 @@ def test_deep_runs_in_both_views_may_end_rows_further_apart(name):
         assert abs(deep[view]["end"][0] + shift - end_x) < 4.0, (view, deep[view]["end"])
     _, tight, _ = trace_both_views(name, inputs, appearance_level=0.6, appearance_reference=0.5, appearance_deep_level=0.0, appearance_deep_row_px=3.0)
     assert all(np.array_equal(tight[v]["centerline"], before[v]["centerline"]) for v in ("left", "right"))
+
+
+def stroke_past_the_end(strength: float = 0.75, gap: tuple[float, float] = (120.0, 124.0), swings: int = 0):
+    """A thread along y = 30 to x = 120 and, after a gap, a fainter line (``strength`` of its
+    contrast) on to x = 150 (a clutter stroke touching its end); with ``swings``, that many
+    stretches of the thread itself at 0.6 of its contrast (a dim thread's own ups and downs)."""
+    path = line([10.0, 30.0], [150.0, 30.0])
+    parts = [(line([10.0, 30.0], [gap[0], 30.0]), 1.0), (line([gap[1], 30.0], [150.0, 30.0]), strength)]
+    image = painted(SHAPE, parts)
+    if swings:
+        for k in range(swings):
+            x0 = 15.0 + 12.0 * k
+            piece = line([x0, 30.0], [x0 + 5.0, 30.0])
+            weight = ridge_response(SHAPE, piece, 1.2)[..., None]
+            image = np.clip(image - 0.4 * weight * (THREAD - BACKGROUND), 0, 255).astype(np.uint8)
+    return path, image
+
+
+def test_a_fainter_line_after_a_gap_is_cut_at_the_step_down():
+    path, image = stroke_past_the_end()
+    # 0.75 of the thread's contrast: above the level (0.6), so the plain rule keeps it
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6) is None
+    run = appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85)
+    assert run is not None and run[1] is False and abs(path[run[0], 0] - 120.0) <= 4.0
+
+
+def test_the_step_down_needs_a_gap_a_fainter_line_a_short_one_and_a_steady_thread():
+    # no gap: the thread's own contrast stepping down (it passes onto other ground)
+    path, image = stroke_past_the_end(gap=(120.0, 120.0))
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85) is None
+    # a line as strong as the thread past a gap: a thread crossing something, not another line
+    path, image = stroke_past_the_end(strength=1.0)
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85) is None
+    # the fainter part more than a quarter of the centreline: the thread's own far part
+    path, image = stroke_past_the_end(gap=(90.0, 94.0))
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85) is None
+    # a thread whose own contrast swings as low (a dim one): left alone
+    path, image = stroke_past_the_end(swings=6)
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85) is None
+    path, image = stroke_past_the_end(swings=1)
+    assert appearance_run(path, image, halfwidth=1.5, level=0.6, step=0.85) is not None
+
+
+@pytest.mark.parametrize("name", PLUGINS)
+def test_both_views_are_cut_at_a_gap_before_a_fainter_line_with_appearance_step(name):
+    """Both views' thread ends at x = 110 and, 4 px on, a line at 0.75 of its contrast carries on
+    to x = 130 (a clutter stroke touching the end): above the level, so only the step cuts it."""
+    inputs = _views(beyond=0.75, painted_to={"left": 110.0, "right": 110.0}, gap_px=4.0)
+    before, plain, _ = trace_both_views(name, inputs, appearance_level=0.6)
+    assert all(np.array_equal(plain[v]["centerline"], before[v]["centerline"]) for v in ("left", "right"))
+    _, stepped, _ = trace_both_views(name, inputs, appearance_level=0.6, appearance_step=0.85)
+    for view, shift in (("left", 0.0), ("right", 30.0)):
+        assert before[view]["end"][0] + shift > 122.0
+        assert abs(stepped[view]["end"][0] + shift - 110.0) < 4.0, (view, stepped[view]["end"])
