@@ -241,9 +241,13 @@ def _step_down(match: np.ndarray, step: float, step_px: int, before_px: int, min
     one fading towards its end, is left alone). Returns (the last point before the dip, False),
     or None."""
     n = len(match)
-    for g in range(before_px + 2, n - step_px - 2):
-        if float(np.min(match[g - 2 : g + 3])) > dip:
-            continue
+    lo, hi = before_px + 2, n - step_px - 2
+    if hi <= lo:
+        return None
+    # the points whose 5-point window (2 either side) dips: the only candidates
+    windows = np.lib.stride_tricks.sliding_window_view(match, 5)[lo - 2 : hi - 2]
+    for g in lo + np.flatnonzero(windows.min(axis=1) <= dip):
+        g = int(g)
         after = match[g + 3 :]
         if len(after) > max_share * n:
             continue
