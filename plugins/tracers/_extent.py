@@ -221,12 +221,12 @@ def appearance_run(
     start = n
     while start > 0 and low[start - 1]:
         start -= 1
-    if n - start < run_px or start < before_px:
-        return _step_down(match, step, step_px, before_px, min_before) if step is not None else None
-    deep = deep_level is not None and n - start >= before_px and float(np.median(match[start:])) <= deep_level
-    if not deep and float(np.median(match[start - before_px : start])) < min_before:
-        return _step_down(match, step, step_px, before_px, min_before) if step is not None else None
-    return start - 1, deep
+    if n - start >= run_px and start >= before_px:
+        deep = deep_level is not None and n - start >= before_px and float(np.median(match[start:])) <= deep_level
+        if deep or float(np.median(match[start - before_px : start])) >= min_before:
+            return start - 1, deep
+    # no run below the level: perhaps a gap before a fainter line
+    return _step_down(match, step, step_px, before_px, min_before) if step is not None else None
 
 
 def _step_down(match: np.ndarray, step: float, step_px: int, before_px: int, min_before: float,
