@@ -222,7 +222,8 @@ py::array_t<double> shifted_ssd(const FloatArray& image, const FloatArray& point
 }
 
 py::array_t<std::int64_t> ordered_chain(const IndexArray& left_index, const DoubleArray& left_arc, const DoubleArray& right_arc,
-                                        const DoubleArray& disparity, const DoubleArray& cost, double max_step, double max_slope) {
+                                        const DoubleArray& disparity, const DoubleArray& cost, double max_step, double max_slope,
+                                        double reward) {
   const std::int64_t n = left_index.size();
   for (const auto* a : {&left_arc, &right_arc, &disparity, &cost}) {
     if (a->size() != n) throw std::invalid_argument("every candidate array must have one value per candidate");
@@ -234,7 +235,6 @@ py::array_t<std::int64_t> ordered_chain(const IndexArray& left_index, const Doub
   std::vector<std::int64_t> chain;
   {
     py::gil_scoped_release release;
-    const double reward = 10.0;  // one more pair outweighs any total cost saving
     const double minus_inf = -std::numeric_limits<double>::infinity();
     std::int64_t start = 0;
     while (start < n) {
@@ -292,7 +292,8 @@ from each sample's x as well; shifts: (N, K) float64, each strip's shifts (the s
 each channel's mean over the strip is taken out of both). Cubic convolution (a = -0.75), edges
 replicated. Returns (N, K) float64. The GIL is released; the strips are split over ``threads``.)doc");
   m.def("ordered_chain", &ordered_chain, py::arg("left_index"), py::arg("left_arc"), py::arg("right_arc"),
-        py::arg("disparity"), py::arg("cost"), py::arg("max_step"), py::arg("max_slope"),
+        py::arg("disparity"), py::arg("cost"), py::arg("max_step"), py::arg("max_slope"), py::arg("reward"),
         R"doc(interpolated.ordered_chain's dynamic programme: the chosen candidates' indices in order
-(int64). left_index int64 non-decreasing; the rest float64, one per candidate. The GIL is released.)doc");
+(int64). left_index int64 non-decreasing; the rest float64, one per candidate; reward: what each
+pair adds to a chain (before its costs). The GIL is released.)doc");
 }

@@ -224,6 +224,10 @@ def _merge_close_crossings(row_idx, x, s, merge_px):
     )
 
 
+# One more pair in the chain outweighs any total cost saving (each pair adds at most 1 + 1).
+_CHAIN_REWARD = 10.0
+
+
 def ordered_chain(
     left_index: np.ndarray,
     left_arc: np.ndarray,
@@ -255,10 +259,9 @@ def ordered_chain(
     if native:
         return _photometric.ordered_chain(
             np.asarray(left_index, dtype=np.int64), left_arc, right_arc, disparity, cost,
-            float(max_disparity_step), float(max_disparity_slope),
+            float(max_disparity_step), float(max_disparity_slope), _CHAIN_REWARD,
         ).astype(np.intp, copy=False)
-    # One more pair outweighs any total cost saving (each pair adds at most 1 + 1).
-    reward = 10.0
+    reward = _CHAIN_REWARD
     best = np.empty(n)
     back = np.full(n, -1, dtype=np.intp)
     starts = np.flatnonzero(np.concatenate([[True], left_index[1:] != left_index[:-1]]))
