@@ -91,6 +91,10 @@ class Rectification:
     _maps: dict = field(default_factory=dict, repr=False)
     _valid: dict = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    # one per view: the two views' maps are computed at once (13 ms each at 1920x1080)
+    _map_locks: tuple[threading.Lock, threading.Lock] = field(
+        default_factory=lambda: (threading.Lock(), threading.Lock()), repr=False
+    )
 
     # ------------------------------------------------------------------------------ construction
     @classmethod
@@ -180,8 +184,7 @@ class Rectification:
     # ------------------------------------------------------------------------------ images
     def maps(self, view: str) -> tuple[np.ndarray, np.ndarray]:
         """The (map_x, map_y) remap tables of ``view``: rectified pixel -> original pixel."""
-        _check_view(view)
-        with self._lock:
+        with self._map_locks[_check_view(view)]:
             if view not in self._maps:
                 K, D, R, P = self._original(view)
                 self._maps[view] = cv2.initUndistortRectifyMap(K, D, R, P, self.size, cv2.CV_32FC1)

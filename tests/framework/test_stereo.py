@@ -142,6 +142,33 @@ def test_rectifications_are_cached_per_calibration_and_alpha():
     assert Rectification.from_calibration(CALIB) is not a
 
 
+def test_the_two_views_maps_are_computed_at_once(monkeypatch):
+    """The runner rectifies the two views on two threads: neither waits for the other's maps
+    (each computation here waits until the other one has started, so a shared lock would make
+    the barrier time out)."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    import suturekit.framework.stereo as stereo
+
+    clear_cache()
+    rect = Rectification.from_calibration(CALIB, alpha=0.0)  # a fresh one, no maps yet
+    expected = {v: cv2.initUndistortRectifyMap(*rect._original(v), rect.size, cv2.CV_32FC1) for v in ("left", "right")}
+    both_started = threading.Barrier(2, timeout=5)
+    real = cv2.initUndistortRectifyMap
+
+    def waiting(*args):
+        both_started.wait()
+        return real(*args)
+
+    monkeypatch.setattr(stereo.cv2, "initUndistortRectifyMap", waiting)
+    with ThreadPoolExecutor(2) as pool:
+        maps = dict(zip(("left", "right"), pool.map(rect.maps, ("left", "right"))))
+    for v in ("left", "right"):
+        assert all(np.array_equal(a, b) for a, b in zip(maps[v], expected[v]))
+        assert rect.maps(v) is maps[v]  # cached
+
+
 def test_resized_images_scale_the_intrinsics_and_other_aspects_are_refused():
     full = Rectification.from_calibration(CALIB)
     half = Rectification.from_calibration(CALIB, image_size=(W // 2, H // 2))
