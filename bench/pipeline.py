@@ -56,38 +56,39 @@ def main() -> int:
         prepare_pipeline(args.pipeline, overrides=args.set)  # bad input stops here, before rendering
     except SuturekitError as exc:
         ap.error(str(exc))
-    tmp = Path(tempfile.mkdtemp(prefix="suturekit-bench-"))
-    print(f"pipeline {args.pipeline}{''.join(' --set ' + v for v in args.set)}, {args.pairs} pairs per size, scenario {args.scenario}")
-    for size in SIZES:
-        timings: dict[str, list[float]] = {}
-        failures = 0
-        folders = [tmp / f"{size[0]}x{size[1]}-{i}" for i in range(args.pairs + 1)]
-        # rendered in a child process, so the peak memory below is the pipeline's, not the renderer's
-        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-            list(pool.map(_render, [1000 + i for i in range(args.pairs + 1)], [args.scenario] * len(folders),
-                          [size] * len(folders), folders))
-        for i, folder in enumerate(folders):
-            truth = read_json(folder / "truth.json")
-            tips = {v: truth[v]["tip_px"] for v in ("left", "right")} if args.oracle_tip else None
-            pipeline = prepare_pipeline(args.pipeline, overrides=args.set, tips=tips)
-            left, right, calib = load_stereo(folder / "left.png", folder / "right.png", folder / "stereo.yml")
-            try:
-                runner = Runner(pipeline)
-                cpu = time.process_time()
-                result = runner.run(left, right, calib).result
-                cpu = time.process_time() - cpu
-            except SuturekitError as exc:
-                failures += 1
-                print(f"  {folder.name}: {exc}", file=sys.stderr)
-                continue
-            if i == 0:
-                continue  # warm-up
-            for stage, t in result["timings_s"].items():
-                timings.setdefault(stage, []).append(t)
-            timings.setdefault("cpu", []).append(cpu)
-        print(f"\n{size[0]}x{size[1]}  (median over {len(timings.get('total', []))} pairs, {failures} failed)")
-        for stage, values in timings.items():
-            print(f"  {stage:<12} {1000 * statistics.median(values):8.1f} ms")
+    with tempfile.TemporaryDirectory(prefix="suturekit-bench-") as scratch:  # the rendered scenes, removed after
+        tmp = Path(scratch)
+        print(f"pipeline {args.pipeline}{''.join(' --set ' + v for v in args.set)}, {args.pairs} pairs per size, scenario {args.scenario}")
+        for size in SIZES:
+            timings: dict[str, list[float]] = {}
+            failures = 0
+            folders = [tmp / f"{size[0]}x{size[1]}-{i}" for i in range(args.pairs + 1)]
+            # rendered in a child process, so the peak memory below is the pipeline's, not the renderer's
+            with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                list(pool.map(_render, [1000 + i for i in range(args.pairs + 1)], [args.scenario] * len(folders),
+                              [size] * len(folders), folders))
+            for i, folder in enumerate(folders):
+                truth = read_json(folder / "truth.json")
+                tips = {v: truth[v]["tip_px"] for v in ("left", "right")} if args.oracle_tip else None
+                pipeline = prepare_pipeline(args.pipeline, overrides=args.set, tips=tips)
+                left, right, calib = load_stereo(folder / "left.png", folder / "right.png", folder / "stereo.yml")
+                try:
+                    runner = Runner(pipeline)
+                    cpu = time.process_time()
+                    result = runner.run(left, right, calib).result
+                    cpu = time.process_time() - cpu
+                except SuturekitError as exc:
+                    failures += 1
+                    print(f"  {folder.name}: {exc}", file=sys.stderr)
+                    continue
+                if i == 0:
+                    continue  # warm-up
+                for stage, t in result["timings_s"].items():
+                    timings.setdefault(stage, []).append(t)
+                timings.setdefault("cpu", []).append(cpu)
+            print(f"\n{size[0]}x{size[1]}  (median over {len(timings.get('total', []))} pairs, {failures} failed)")
+            for stage, values in timings.items():
+                print(f"  {stage:<12} {1000 * statistics.median(values):8.1f} ms")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak memory (max RSS) {peak_mb:.0f} MB")
     return 0
