@@ -349,6 +349,9 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     (["--refiner", "--line-ends", "--line-end-weight", "-1"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--line-end-weight", "nan"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--max-line-ends", "-2"], "--max-line-ends must be >= 0"),
+    (["--negative-weight", "3"], "--negative-weight goes with --refiner"),
+    (["--refiner", "--negative-weight", "-1"], "--negative-weight must be a finite number >= 0"),
+    (["--refiner", "--negative-weight", "inf"], "--negative-weight must be a finite number >= 0"),
 ])
 def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra, needle):
     from suturekit.framework.cli import main
@@ -358,3 +361,17 @@ def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra,
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_negative_weight_reaches_the_refiner_config(tmp_path, monkeypatch):
+    import suturekit.plugins.detectors.refiner_training as rt
+    from suturekit.framework.cli import main
+
+    seen = {}
+    monkeypatch.setattr(rt, "train_refiner_from_folder", lambda data, out, proposals, config, **kw: seen.setdefault("config", config))
+    (tmp_path / "data").mkdir()
+    args = ["train", "--refiner", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "m.onnx")]
+    assert main([*args, "--negative-weight", "4"]) == 0
+    assert seen.pop("config").other_weights == (4.0, 2.0, 1.0)
+    assert main(args) == 0
+    assert seen["config"].other_weights == rt.RefinerConfig().other_weights == (2.0, 2.0, 1.0)
