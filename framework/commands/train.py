@@ -42,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "candidates of --proposals); with --val, its threshold is chosen there by the whole detector's F1")
     p.add_argument("--proposals", metavar="MODEL", help="with --refiner: the LSTM model whose candidates it learns from (default: the bundled one)")
     p.add_argument("--patches", type=int, default=12000, metavar="N", help="with --refiner: patches per epoch (default: 12000)")
-    p.add_argument("--negative-weight", type=float, default=2.0, metavar="W",
+    p.add_argument("--negative-weight", type=float, default=None, metavar="W",
                    help="with --refiner: the share of the threads' other ends (where they enter the tissue) among the non-tip "
                         "patches, against proposals 2, random points 1 (default: 2)")
     p.add_argument("--line-ends", action="store_true",
@@ -81,12 +81,12 @@ def main(args: argparse.Namespace) -> int:
 
     if args.line_ends and not args.refiner:
         raise UsageError("--line-ends goes with --refiner (the LSTM learns from the labelled boxes only)")
+    if args.negative_weight is not None and not args.refiner:
+        raise UsageError("--negative-weight goes with --refiner (the LSTM learns from the labelled boxes only)")
     for name in ("--line-end-weight", "--negative-weight"):
         value = getattr(args, name[2:].replace("-", "_"))
-        if not (value >= 0 and math.isfinite(value)):
+        if value is not None and not (value >= 0 and math.isfinite(value)):
             raise UsageError(f"{name} must be a finite number >= 0 (got {value})")
-    if args.negative_weight != 2.0 and not args.refiner:
-        raise UsageError("--negative-weight goes with --refiner (the LSTM learns from the labelled boxes only)")
     if args.max_line_ends < 0:
         raise UsageError(f"--max-line-ends must be >= 0 (got {args.max_line_ends})")
     if args.refiner:
@@ -114,7 +114,8 @@ def _train_refiner(args: argparse.Namespace, out: Path) -> int:
 
     config = RefinerConfig(epochs=args.epochs, seed=args.seed, samples_per_epoch=args.patches, channels=1 if args.grey else 3,
                            line_ends=args.line_ends, line_end_weight=args.line_end_weight,
-                           other_weights=(args.negative_weight, *RefinerConfig.other_weights[1:]),
+                           other_weights=RefinerConfig.other_weights if args.negative_weight is None
+                           else (args.negative_weight, *RefinerConfig.other_weights[1:]),
                            max_line_ends=args.max_line_ends or None)
     if args.lr is not None:
         config.lr = args.lr

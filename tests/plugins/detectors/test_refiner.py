@@ -349,7 +349,7 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     (["--refiner", "--line-ends", "--line-end-weight", "-1"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--line-end-weight", "nan"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--max-line-ends", "-2"], "--max-line-ends must be >= 0"),
-    (["--negative-weight", "3"], "--negative-weight goes with --refiner"),
+    (["--negative-weight", "2"], "--negative-weight goes with --refiner"),
     (["--refiner", "--negative-weight", "-1"], "--negative-weight must be a finite number >= 0"),
     (["--refiner", "--negative-weight", "inf"], "--negative-weight must be a finite number >= 0"),
 ])
