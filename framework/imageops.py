@@ -286,6 +286,17 @@ def tip_colours(image: np.ndarray, tip: np.ndarray | None) -> TipColours | None:
     return TipColours(colour, np.asarray(thread, np.float64), np.asarray(background, np.float64))
 
 
+def black_likeness(colours: TipColours) -> float:
+    """How much a black spot on the thread's background looks like the thread in the grey
+    `contrast_gray` makes (the thread's colour direction d from its background b): the black
+    spot's contrast along d as a multiple of the thread's own, -b·d / d·d. At 1 or more a dark
+    hole beside the thread (the puncture it enters) is at least as thread-like as the thread and
+    prolongs its response; a thread told from its background by a colour that is not a
+    darkening of it (a blue thread on a dark green board, a bright thread) reads near or below 0."""
+    d = colours.thread - colours.background
+    return float(-(colours.background @ d) / max(float(d @ d), 1e-12))
+
+
 def _contrast_gray(image: np.ndarray, tip: np.ndarray | None, thread: np.ndarray | None = None,
                    colours: TipColours | None = None) -> tuple[np.ndarray, str, float | None]:
     found = colours if colours is not None else tip_colours(image, tip)

@@ -456,7 +456,9 @@ def _wire_inputs(
                 continue
             providers = [n for n, c in chosen.items() if c[0] == src_kind and n != sname]
             if len(providers) == 1:
-                wires[iname] = Wire(providers[0], src_out)
+                # an optional input its provider does not give (a plugin of an older kind) stays unwired
+                given = src_out in chosen[providers[0]][1].outputs
+                wires[iname] = Wire(providers[0], src_out) if given or not spec.optional else None
             elif spec.optional and not providers:
                 wires[iname] = None
             elif not providers:

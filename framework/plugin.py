@@ -25,7 +25,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .types import FIELD, IMAGE, MASK, POINT2, POINTS2, SCORED_POINTS2, DataType
+from .types import FIELD, IMAGE, MASK, POINT2, POINTS2, SCALAR, SCORED_POINTS2, DataType
 
 KINDS = ("detector", "filter", "solver", "tracer", "matcher")
 
@@ -228,6 +228,9 @@ class Filter(Plugin):
         "mask": Output(MASK, "response > threshold"),
         "scale": Output(FIELD, "the σ that gave the maximum per pixel"),
         "potential": Output(FIELD, "the potential P̃ = P + w (eq. 9-10); speed = 1/P̃"),
+        "black_likeness": Output(
+            SCALAR, "how much a black spot looks like the thread in the grey filtered: its contrast against the thread's background at the tip, a multiple of the thread's own (`imageops.black_likeness`; grey='contrast' only, NaN otherwise)"
+        ),
     }
 
     @abstractmethod
@@ -334,15 +337,21 @@ class Filter(Plugin):
                 thread: np.ndarray | None = None, colours: Any = None) -> dict[str, Any]:
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
-        ``colours`` the readings at the tip when already made, `tip_colours`)."""
-        from .imageops import auto_polarity, contrast_gray, local_polarity, tip_contrast, to_gray
+        ``colours`` the readings at the tip when already made, `tip_colours`), and how much a
+        black spot looks like the thread in that grey (`black_likeness`)."""
+        from .imageops import TipColours, auto_polarity, black_likeness, contrast_gray, local_polarity, tip_colours, tip_contrast, to_gray
         from .potential import potential_image
 
         p = self.params
         polarity = p.polarity  # type: ignore[attr-defined]
         level = None  # the thread's own grey level, when the colour gives it
+        likeness = float("nan")
         if p.grey == "contrast":  # type: ignore[attr-defined]
+            colours = colours if colours is not None or tip is None else tip_colours(image, tip)
             gray, at_tip, level = contrast_gray(image, tip, return_level=True, thread=thread, colours=colours)
+            if level is not None:  # the colour gave the grey (not the luma fallback)
+                used = colours.thread if thread is None else np.asarray(thread, np.float64)
+                likeness = black_likeness(TipColours(colours.colour, used, colours.background))
         else:
             gray = to_gray(image)
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity
@@ -364,7 +373,7 @@ class Filter(Plugin):
                 response = np.where(glare, np.maximum(response, np.float32(p.highlight_bridge)), response)  # type: ignore[attr-defined]
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w, box=box)  # type: ignore[attr-defined]
-        return {"response": response, "mask": mask, "scale": scale, "potential": pot}
+        return {"response": response, "mask": mask, "scale": scale, "potential": pot, "black_likeness": likeness}
 
 
 # ----------------------------------------------------------------------------------------- solver
@@ -395,6 +404,7 @@ class Tracer(Plugin):
         "mask": Input(MASK, "filter.mask", "the thread mask"),
         "tip": Input(POINT2, "detector.tip", "the tip"),
         "image": Input(IMAGE, "input.image", "the rectified image (whether the thread is brighter than its background, for end_inset_bright)", optional=True),
+        "black_likeness": Input(SCALAR, "filter.black_likeness", "how much a black spot looks like the thread in the filter's grey (for end_black_likeness)", optional=True),
     }
     outputs = {
         "centerline": Output(POINTS2, "the sub-pixel centreline, tip to end, rectified pixels"),

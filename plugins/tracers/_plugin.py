@@ -53,13 +53,25 @@ class PreparedView:
                        for a in (trace.centerline, trace.end, trace.turning_point, trace.contour, trace.front)))
 
 
+def takes_dark_settings(image: np.ndarray, tip: np.ndarray, likeness: float | None, at_least: float | None) -> bool:
+    """Whether a view takes the tracer's dark end settings rather than its bright ones: where the
+    thread is darker than its background in luma at the tip (`polarity_at_tip`), or, with a bar
+    ``at_least`` and the filter's ``likeness`` (its `black_likeness`: how much a black spot looks
+    like the thread in the grey it filtered; None or NaN where it had no colour to read), where
+    that is at least the bar."""
+    if at_least is None or likeness is None or not np.isfinite(likeness):
+        return polarity_at_tip(image, tip) == "dark"
+    return float(likeness) >= at_least
+
+
 def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> PreparedView:
     """A view's inputs ready to trace: with a rectification in the context, the mask is cut to
     the valid (non-replicated) pixels; the maps are cut to the window the front reached (an
     early-stopped march leaves most of a large image unreached); with ``end_inset_bright`` (or
     ``end_contrast_inset_bright``, ``end_contrast_offset_bright_px``) and the image wired, a
     thread brighter than its background at the tip (`polarity_at_tip` on luma) takes that end
-    inset (those contrast end settings)."""
+    inset (those contrast end settings); with ``end_black_likeness`` the filter's
+    ``black_likeness`` chooses instead (`takes_dark_settings`)."""
     time = np.asarray(inputs["time"])
     valid = valid_region(getattr(ctx, "rectification", None), getattr(ctx, "view", None), time.shape)
     tip = np.asarray(inputs["tip"], dtype=np.float64).reshape(2)
@@ -70,7 +82,7 @@ def prepare_view(params: TracerParams, inputs: dict[str, Any], ctx: Any) -> Prep
     bright_values = {"end_inset": params.end_inset_bright, "end_contrast_inset": params.end_contrast_inset_bright,
                      "end_contrast_offset_px": params.end_contrast_offset_bright_px}
     bright_values = {k: v for k, v in bright_values.items() if v is not None}
-    if bright_values and image is not None and polarity_at_tip(image, tip) == "bright":
+    if bright_values and image is not None and not takes_dark_settings(image, tip, inputs.get("black_likeness"), params.end_black_likeness):
         params = params.model_copy(update=bright_values)
     return PreparedView(
         time[window], np.asarray(inputs["response"])[window], np.asarray(inputs["mask"])[window], tip - offset,

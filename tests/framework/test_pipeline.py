@@ -89,6 +89,26 @@ def test_duplicate_required_kind_and_ambiguous_wiring(fake_plugins):
     )
 
 
+def test_an_optional_input_its_provider_does_not_give_stays_unwired(fake_plugins):
+    from suturekit.framework.plugin import Filter
+    from suturekit.framework.registry import Registry
+
+    class Older(Filter):  # a filter plugin written before filters gave black_likeness
+        name = "older"
+        outputs = {k: v for k, v in Filter.outputs.items() if k != "black_likeness"}
+
+        def enhance(self, gray, polarity):
+            return gray, gray
+
+    reg = Registry(dict(fake_plugins.plugins))
+    reg.register(Older)
+    p = validate_pipeline(_data(stages__enhance__plugin="older"), registry=reg)
+    assert p.stages["trace"].inputs["black_likeness"] is None
+    assert str(p.stages["trace"].inputs["response"]) == "enhance.response"
+    # a filter that gives it is wired by default
+    assert str(validate_pipeline(_data(), registry=fake_plugins).stages["trace"].inputs["black_likeness"]) == "enhance.black_likeness"
+
+
 def test_real_cycle(fake_plugins):
     from suturekit.framework.plugin import Detector, Input
     from suturekit.framework.registry import Registry

@@ -60,7 +60,7 @@ def test_the_result_is_that_of_a_barrier_after_every_stage(fake_plugins, fake_pi
     assert a.result == b.result
     for key in a.outputs:
         for name, value in a.outputs[key].items():
-            assert np.array_equal(np.asarray(value), np.asarray(b.outputs[key][name]))
+            assert np.array_equal(np.asarray(value), np.asarray(b.outputs[key][name]), equal_nan=True)  # NaN: none known
 
 
 def test_the_earliest_failing_stage_is_reported_and_what_came_before_it_kept(runner):
