@@ -65,7 +65,7 @@ from suturekit.framework.plugin import Input, Matcher, Params, StageContext
 from suturekit.framework.types import IMAGE
 
 from . import _photometric
-from .photometric import refine_along_rows, refine_disparity, repair_disparity
+from .photometric import measure_end, refine_along_rows, refine_disparity, repair_disparity
 from .polyline import (
     arc_length,
     clean_polyline,
@@ -470,6 +470,7 @@ class InterpolatedParams(Params):
     photometric_search_px: float = Field(3.0, gt=0, le=50, description="with photometric: the disparity is searched within this many px of the row crossings'")
     photometric_wide_search_px: float | None = Field(None, gt=0, le=50, description="with photometric: the search also reaches this many px, and a minimum there (inside the search) whose difference is at most photometric_wide_ratio times the least within photometric_search_px replaces it: one view's trace swung off the thread, so the row crossings' disparity is farther off (`refine_disparity`); None: not")
     photometric_wide_ratio: float = Field(0.4, gt=0, lt=1, description="with photometric_wide_search_px: how much deeper (as a ratio of differences) the wide minimum must be (0.3 and 0.4 measured alike on the tuning scenes, 0.5 and 0.6 worse)")
+    photometric_end: bool = Field(False, description="with photometric: where the thread's last 20 px run along the rows, the far end's disparity is measured from the images (`photometric.measure_end`: a patch round the left end, where the line stops, matched along the row) instead of pairing the two views' traced ends, whose errors along the thread would become disparity; the stretch before it is then interpolated and measured as one between measured points (photometric_refill, photometric_rows)")
     photometric_path: bool = Field(False, description="with photometric: where a strip no longer matches the right image at the measured disparity (0.6 and 4x the median difference), the disparity along the left centreline round it is found as one path through the strips' differences at every disparity (`photometric.repair_disparity`, `disparity_path`: the right centreline only bounds the search) and taken over whole stretches where it parts from the measured one by more than photometric_path_px, matches clearly better (photometric_path_ratio, photometric_path_max_cost) and changes gradually (`adopt_path`): the right trace wandered off the thread there, so its row crossings are far off")
     photometric_path_px: float = Field(2.0, gt=0, le=50, description="with photometric_path: the path's disparity replaces the measured one only where they differ by more than this (px)")
     photometric_path_ratio: float = Field(0.8, gt=0, le=1, description="with photometric_path: and where its difference is at most this fraction of the measured disparity's")
@@ -524,6 +525,8 @@ class Interpolated(Matcher):
                 search_px=p.photometric_search_px, min_slope=p.photometric_min_slope,
                 wide_search_px=p.photometric_wide_search_px, wide_ratio=p.photometric_wide_ratio,
             )
+            if p.photometric_end:
+                disparity, measured = measure_end(images["left"], images["right"], result.left, disparity, measured)
             if p.photometric_refill:
                 disparity = refill_gaps(result.left, disparity, measured, 3.0 * p.slope_window_px, p.max_disparity_slope)
             if p.photometric_rows:

@@ -372,6 +372,71 @@ def refine_along_rows(
     return out, looked
 
 
+def measure_end(
+    left_image: np.ndarray,
+    right_image: np.ndarray,
+    left_points: np.ndarray,
+    disparity: np.ndarray,
+    measured: np.ndarray,
+    *,
+    window_px: float = 20.0,
+    max_slope: float = 0.2,
+    along_px: float = 10.0,
+    across_px: float = 4.0,
+    search_px: float = 8.0,
+    step_px: float = 0.25,
+    min_contrast: float = 2.0,
+    noise: float = 1.0 / 255.0,
+    native: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The disparity at the thread's far end, from the images, where its last ``window_px`` of
+    arc run along the rows (the chord's |dy/ds| below ``max_slope``).
+
+    There no row crossing pairs the two views; the matcher pairs their traced ends instead, and
+    each view's error along the thread becomes disparity (a 3D end millimetres too near or too
+    far, a stretch of thread that is not there). But the end itself is where the line stops: a
+    patch round the left end, ``along_px`` either way along the thread (the end of the line and
+    the ground past it) and ``across_px`` across, matches the right image at one shift along the
+    row only (searched within ``search_px`` of the given disparity in steps of ``step_px``), and
+    wherever on the thread's last pixels the patch is centred the shift is the disparity there.
+    A shift counts only where the patch has something to line up (as in `refine_along_rows`: the
+    worst shift's difference at least ``min_contrast`` times the best one's, taken as at least
+    what ``noise`` per sample gives) and the minimum is strict and inside the search. Returns
+    (disparity, measured) with the last point's disparity replaced and marked measured where it
+    was found; else both as given."""
+    points = np.asarray(left_points, dtype=np.float64).reshape(-1, 2)
+    out = np.asarray(disparity, dtype=np.float64).reshape(-1).copy()
+    measured = np.asarray(measured, dtype=bool).reshape(-1).copy()
+    if len(points) < 3 or len(out) != len(points):
+        return out, measured
+    arc = arc_length(points)
+    start = int(np.searchsorted(arc, arc[-1] - window_px))
+    chord = points[-1] - points[min(start, len(points) - 2)]
+    length = float(np.hypot(*chord))
+    if arc[-1] - arc[start] < 0.5 * window_px or length == 0 or abs(chord[1]) / (arc[-1] - arc[start]) >= max_slope:
+        return out, measured
+    patch = _strips(points[-1:], (chord / length)[None], along_px, across_px)  # (1, P, 2)
+    shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
+    given = out[-1]
+    x0 = int(max(np.floor(patch[..., 0].min() - given - search_px) - 3, 0))
+    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
+    x1 = int(np.ceil(patch[..., 0].max()) + 4)
+    y1 = int(np.ceil(patch[..., 1].max()) + 4)
+    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
+    local = patch.copy()
+    local[..., 0] -= np.float32(x0)
+    local[..., 1] -= np.float32(y0)
+    reference = sample_cubic(left_crop, local).reshape(1, local.shape[1], -1)
+    reference -= reference.mean(axis=1, keepdims=True)
+    cost = shifted_costs(right_crop, local, (given + shifts)[None], reference, native=native)
+    best, i, offset, strict = _least_cost(cost)
+    floor = 2.0 * reference[0].size * noise**2
+    if strict[0] and cost.max() >= min_contrast * max(float(cost[0, best[0]]), floor):
+        out[-1] = given + shifts[i[0]] + offset[0] * step_px
+        measured[-1] = True
+    return out, measured
+
+
 def _smooth_within(arc: np.ndarray, values: np.ndarray, stretches, sigma_px: float) -> np.ndarray:
     """``values`` Gaussian-smoothed along the arc (``sigma_px``) within each stretch (see
     `_stretches`), the measured points on either side included (their value is 0)."""

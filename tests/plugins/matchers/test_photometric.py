@@ -453,3 +453,81 @@ def test_a_kink_that_matches_nothing_leaves_the_run_to_all_its_samples():
     points, given, path, _ = _kink_case(steep_path_cost=1.2)
     kept, none = adopt_path(points, given, path, rows_ratio=None)
     assert not none.any()
+
+
+# --------------------------------------------------------------------------- the far end along the rows
+def ending_along_rows(view: str, end_x: float = 220.0, disparity: float = 30.0, rise: float = 0.0) -> np.ndarray:
+    """A dark thread (σ 1.3 px) that comes down to row 120 and runs along it to ``end_x`` (left
+    view; rising by ``rise`` px per px over its last stretch), where it stops, on the textured
+    surface 1 px farther; in the right view it is ``disparity`` px to the left."""
+    yy, xx = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
+    x = xx + (disparity if view == "right" else 0.0)  # the left view's x of what this pixel shows
+    row = 120.0 + 0.02 * np.maximum(150.0 - x, 0.0) ** 2 + rise * np.maximum(x - 150.0, 0.0)
+    # the distance to the thread, across it, and past its end along it
+    across = (yy - row) / np.sqrt(1 + (0.04 * np.maximum(150.0 - x, 0.0) + rise * (x > 150)) ** 2)
+    past = np.maximum(x - end_x, 0.0)
+    image = background(xx + (disparity - 1.0 if view == "right" else 0.0), yy)
+    image -= 0.35 * np.exp(-0.5 * (across**2 + past**2) / 1.3**2) * (x > 60)
+    return (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+
+
+def ending_points(end_x: float = 220.0, rise: float = 0.0) -> np.ndarray:
+    x = np.arange(70.0, end_x + 0.5, 1.0)
+    return np.column_stack([x, 120.0 + 0.02 * np.maximum(150.0 - x, 0.0) ** 2 + rise * np.maximum(x - 150.0, 0.0)])
+
+
+def test_the_far_end_along_the_rows_is_measured_where_the_line_stops():
+    from suturekit.plugins.matchers.photometric import measure_end
+
+    images = ending_along_rows("left"), ending_along_rows("right")
+    points = ending_points()[:-2]  # the left trace stopped 2 px short of the end
+    given = np.full(len(points), 30.0)
+    given[-1] = 33.5  # the two views' traced ends paired: their errors along the thread
+    measured = np.zeros(len(points), dtype=bool)
+    measured[:40] = True
+    out, now = measure_end(*images, points, given, measured)
+    assert now[-1] and now[:-1].tolist() == measured[:-1].tolist()
+    assert abs(out[-1] - 30.0) < 0.5
+    np.testing.assert_array_equal(out[:-1], given[:-1])
+
+
+def test_a_far_end_that_does_not_run_along_the_rows_is_left_to_the_row_crossings():
+    from suturekit.plugins.matchers.photometric import measure_end
+
+    images = ending_along_rows("left", rise=0.5), ending_along_rows("right", rise=0.5)
+    points = ending_points(rise=0.5)
+    given = np.full(len(points), 30.0)
+    given[-1] = 33.5
+    measured = np.zeros(len(points), dtype=bool)
+    out, now = measure_end(*images, points, given, measured)
+    np.testing.assert_array_equal(out, given)
+    assert not now.any()
+
+
+def test_a_far_end_without_anything_to_line_up_is_left_as_given():
+    # no end inside the patch (the thread goes on past the last point) on a plain surface: a
+    # shift slides the patch along the thread and every shift matches alike
+    from suturekit.plugins.matchers.photometric import measure_end
+
+    plain = np.full((HEIGHT, WIDTH), 150, np.uint8)
+    plain[118:123, 60:300] = 90
+    points = ending_points(end_x=200.0)
+    given = np.full(len(points), 30.0)
+    out, now = measure_end(plain, plain, points, given, np.zeros(len(points), dtype=bool))
+    np.testing.assert_array_equal(out, given)
+    assert not now.any()
+
+
+def test_the_interpolated_matcher_measures_the_far_end_with_photometric_end():
+    images = {"left": ending_along_rows("left"), "right": ending_along_rows("right")}
+    left = ending_points()[:-2]
+    right = ending_points(end_x=222.0) - np.array([30.0, 0.0])  # the right trace ran 2 px past the end
+    ctx = StageContext(stage="match", view=None, rng=np.random.default_rng(0))
+
+    def end_disparity(**params):
+        out = Interpolated(Interpolated.Params(photometric=True, **params)).run(
+            {"centerline": {"left": left, "right": right}, "image": images}, ctx)
+        return out["left"][-1, 0] - out["right"][-1, 0]
+
+    assert abs(end_disparity() - 26.0) < 0.5  # the traced ends paired: 4 px off
+    assert abs(end_disparity(photometric_end=True) - 30.0) < 0.5
