@@ -31,9 +31,14 @@ with a cost per pixel of disparity change), and `adopt_path` takes it over whole
 it parts from the given disparity and matches clearly better. `repair_disparity` does both only
 round the samples whose strip no longer matches at the given disparity (`strip_costs`).
 
-`refine_disparity`, `refine_along_rows` and `repair_disparity` are the pure functions; the
-interpolated matcher uses them with ``photometric``, ``photometric_rows`` and
-``photometric_path``.
+Where the thread's last stretch runs along the rows, its far end is the one thing there that a
+row shift does not slide along the thread: `measure_end` finds the end's disparity with a patch
+round it, where the line stops (the matcher had paired the two views' traced ends, whose errors
+along the thread become disparity).
+
+`refine_disparity`, `refine_along_rows`, `repair_disparity` and `measure_end` are the pure
+functions; the interpolated matcher uses them with ``photometric``, ``photometric_rows``,
+``photometric_path`` and ``photometric_end``.
 """
 from __future__ import annotations
 
@@ -418,9 +423,11 @@ def measure_end(
     patch = _strips(points[-1:], (chord / length)[None], along_px, across_px)  # (1, P, 2)
     shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
     given = out[-1]
-    x0 = int(max(np.floor(patch[..., 0].min() - given - search_px) - 3, 0))
+    # the region the left patch and every shifted one in the right image reach (and the cubic
+    # kernel round them): only that is converted and sampled
+    x0 = int(max(np.floor(patch[..., 0].min() - max(given + search_px, 0.0)) - 3, 0))
     y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(patch[..., 0].max()) + 4)
+    x1 = int(np.ceil(patch[..., 0].max() - min(given - search_px, 0.0)) + 4)
     y1 = int(np.ceil(patch[..., 1].max()) + 4)
     left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
     local = patch.copy()
