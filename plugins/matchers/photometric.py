@@ -144,6 +144,21 @@ def _mean_over_patch(values: np.ndarray) -> np.ndarray:
     return total[:, :, None]
 
 
+def _crops(left_image: np.ndarray, right_image: np.ndarray, patch: np.ndarray, x_low: float, x_high: float):
+    """The two images' region that the samples reach (``patch`` (..., 2): the left samples;
+    ``x_low``, ``x_high``: the least and the greatest x any left or shifted right sample takes),
+    with a margin for the cubic kernel's reach, so the crops' edges change nothing: only that is
+    converted and sampled. Returns (left crop, right crop, the patch in the crops' pixels, float32)."""
+    x0 = int(max(np.floor(x_low) - 3, 0))
+    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
+    x1 = int(np.ceil(x_high) + 4)
+    y1 = int(np.ceil(patch[..., 1].max()) + 4)
+    local = np.array(patch, dtype=np.float32)
+    local[..., 0] -= np.float32(x0)
+    local[..., 1] -= np.float32(y0)
+    return to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1]), local
+
+
 def refine_disparity(
     left_image: np.ndarray,
     right_image: np.ndarray,
@@ -194,15 +209,11 @@ def refine_disparity(
     narrow = np.arange(-search_px, search_px + step_px / 2, step_px)
     wide = wide_search_px is not None and wide_search_px > search_px
     reach = wide_search_px if wide else search_px
-    # only the images' region round the thread is converted and sampled (a margin for the
-    # cubic kernel's reach, so the crop's edges change nothing)
-    x0 = int(max(np.floor(min(patch[..., 0].min(), (patch[..., 0] - given[:, None]).min() - reach)) - 3, 0))
-    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(max(patch[..., 0].max(), (patch[..., 0] - given[:, None]).max() + reach)) + 4)
-    y1 = int(np.ceil(patch[..., 1].max()) + 4)
-    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    patch[..., 0] -= np.float32(x0)  # into the crops' pixels
-    patch[..., 1] -= np.float32(y0)
+    # only the images' region round the thread is converted and sampled
+    left_crop, right_crop, patch = _crops(
+        left_image, right_image, patch, min(patch[..., 0].min(), (patch[..., 0] - given[:, None]).min() - reach),
+        max(patch[..., 0].max(), (patch[..., 0] - given[:, None]).max() + reach),
+    )
     reference = sample_cubic(left_crop, patch)  # (N, P[, C])
     reference -= reference.mean(axis=1, keepdims=True)
 
@@ -342,14 +353,8 @@ def refine_along_rows(
     # every shifted one in the right image (each search moves the disparity by at most
     # ``search_px``), with a margin for the cubic kernel's reach
     reach = out.max() + iterations * search_px, out.min() - iterations * search_px
-    x0 = int(max(np.floor(patch[..., 0].min() - max(reach[0], 0.0)) - 3, 0))
-    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(patch[..., 0].max() - min(reach[1], 0.0)) + 4)
-    y1 = int(np.ceil(patch[..., 1].max()) + 4)
-    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    local = patch.astype(np.float32)
-    local[..., 0] -= np.float32(x0)
-    local[..., 1] -= np.float32(y0)
+    left_crop, right_crop, local = _crops(left_image, right_image, patch, patch[..., 0].min() - max(reach[0], 0.0),
+                                          patch[..., 0].max() - min(reach[1], 0.0))
     size = local.shape[1]
     reference = sample_cubic(left_crop, local).reshape(len(centres), size, -1)  # (N, P, C)
     reference -= reference.mean(axis=1, keepdims=True)
@@ -423,16 +428,8 @@ def measure_end(
     patch = _strips(points[-1:], (chord / length)[None], along_px, across_px)  # (1, P, 2)
     shifts = np.arange(-search_px, search_px + step_px / 2, step_px)
     given = out[-1]
-    # the region the left patch and every shifted one in the right image reach (and the cubic
-    # kernel round them): only that is converted and sampled
-    x0 = int(max(np.floor(patch[..., 0].min() - max(given + search_px, 0.0)) - 3, 0))
-    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(patch[..., 0].max() - min(given - search_px, 0.0)) + 4)
-    y1 = int(np.ceil(patch[..., 1].max()) + 4)
-    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    local = patch.copy()
-    local[..., 0] -= np.float32(x0)
-    local[..., 1] -= np.float32(y0)
+    left_crop, right_crop, local = _crops(left_image, right_image, patch, patch[..., 0].min() - max(given + search_px, 0.0),
+                                          patch[..., 0].max() - min(given - search_px, 0.0))
     reference = sample_cubic(left_crop, local).reshape(1, local.shape[1], -1)
     reference -= reference.mean(axis=1, keepdims=True)
     cost = shifted_costs(right_crop, local, (given + shifts)[None], reference, native=native)
@@ -551,13 +548,8 @@ def strip_costs(
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     shifts = np.asarray(shifts, dtype=np.float64).reshape(len(centres), -1)
     patch = _strips(centres, tangent, along_px, across_px)
-    x0 = int(max(np.floor(patch[..., 0].min() - max(shifts.max(), 0.0)) - 3, 0))
-    y0 = int(max(np.floor(patch[..., 1].min()) - 3, 0))
-    x1 = int(np.ceil(patch[..., 0].max() - min(shifts.min(), 0.0)) + 4)
-    y1 = int(np.ceil(patch[..., 1].max()) + 4)
-    left_crop, right_crop = to_float(left_image[y0:y1, x0:x1]), to_float(right_image[y0:y1, x0:x1])
-    patch[..., 0] -= np.float32(x0)
-    patch[..., 1] -= np.float32(y0)
+    left_crop, right_crop, patch = _crops(left_image, right_image, patch, patch[..., 0].min() - max(shifts.max(), 0.0),
+                                          patch[..., 0].max() - min(shifts.min(), 0.0))
     reference = sample_cubic(left_crop, patch).reshape(len(centres), patch.shape[1], -1)  # (N, P, C)
     reference -= reference.mean(axis=1, keepdims=True)
     energy = np.einsum("npc,npc->n", reference, reference)
