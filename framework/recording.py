@@ -146,6 +146,13 @@ class RunRecording:
         elif kind == "scalar":
             self.log(base, rr.Scalars(float(value)))
 
+    def log_values(self, stage: str, view: str | None, name: str, values: np.ndarray) -> None:
+        """A few numbers a plugin noted (a colour, a direction): one scalar series per entry."""
+        if self.rec is None:
+            return
+        base = f"{view}/{stage}/{name}" if view else f"{stage}/{name}"
+        self.log(base, self.rr.Scalars(np.asarray(values, np.float64).ravel()))
+
     def log_world(self, points_mm: np.ndarray, keypoints_mm: np.ndarray | None = None) -> None:
         if self.rec is None:
             return

@@ -427,6 +427,13 @@ def _log_extra(recording: RunRecording, stage: str, view: str | None, name: str,
     elif arr.shape == (2,):
         t = ALL_TYPES["point2"]
         arr = arr.astype(np.float64)
-    else:
+    elif arr.ndim == 0 and arr.dtype.kind in "biuf":
+        t, arr = ALL_TYPES["scalar"], arr.item()
+    elif arr.ndim == 1 and arr.dtype.kind in "biuf":  # a few numbers (a colour, a direction): one series each
+        recording.log_values(stage, view, name, arr)
+        return
+    elif arr.ndim == 3 and arr.shape[-1] in (1, 3, 4):
         t = ALL_TYPES["image"]
+    else:
+        raise TypeError(f"stage '{stage}' logged '{name}' of shape {arr.shape}, which has no display")
     recording.log_output(stage, view, name, t, arr)

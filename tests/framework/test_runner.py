@@ -167,3 +167,35 @@ def test_a_recorded_run_notes_the_alternative_it_took(runner, tmp_path):
     paths = {chunk.entity_path for chunk in RrdReader(tmp_path / "run.rrd").stream()}
     assert "/detect/alternative" in paths and "/left/trace/centerline" in paths
     assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)
+
+
+def test_a_recorded_run_shows_what_plugins_noted_whatever_its_shape(runner, tmp_path):
+    # a filter that reconciled its colours noted a 3-vector; recorded runs crashed on it (9201 0041)
+    from rerun.chunk import RrdReader
+    from suturekit.framework.recording import RunRecording
+
+    filt = runner.plugins["enhance"]
+    enhance = filt.run
+
+    def noting(inputs, ctx):
+        ctx.log("colour", np.array([0.46, 0.33, 0.62], np.float32))
+        ctx.log("count", 3)
+        ctx.log("overlay", np.zeros((8, 8, 3), np.uint8))
+        return enhance(inputs, ctx)
+
+    filt.run = noting
+    recording = RunRecording(tmp_path / "run.rrd", recording_id="notes")
+    out = runner.run(*pair(), ideal_calibration(), recording=recording)
+    recording.close()
+    paths = {chunk.entity_path for chunk in RrdReader(tmp_path / "run.rrd").stream()}
+    for view in ("left", "right"):
+        assert {f"/{view}/enhance/colour", f"/{view}/enhance/count", f"/{view}/enhance/overlay"} <= paths
+    assert out.result["length_mm"] == pytest.approx(180.0, rel=5e-3)
+
+    def odd(inputs, ctx):
+        ctx.log("cube", np.zeros((2, 2, 2, 2)))
+        return enhance(inputs, ctx)
+
+    filt.run = odd
+    with pytest.raises(TypeError, match="stage 'enhance' logged 'cube'"):
+        runner.run(*pair(), ideal_calibration(), recording=RunRecording(tmp_path / "odd.rrd", recording_id="odd"))
