@@ -233,7 +233,7 @@ def _darker_or_brighter(background: float, low: float, high: float) -> str:
 
 
 def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bool = False, thread: np.ndarray | None = None,
-                  colours: TipColours | None = None):
+                  colours: TipColours | None = None, grounds: list[np.ndarray] | None = None):
     """A grey image in which the thread stands out as much as its colour allows, and its polarity.
 
     Luma (`to_gray`) can all but erase a coloured thread: a violet thread on a dark blue drape, a
@@ -247,8 +247,16 @@ def contrast_gray(image: np.ndarray, tip: np.ndarray | None, *, return_level: bo
     None on the fallbacks), for `local_polarity`. ``thread`` (BGR in [0, 1], as `tip_colours`
     gives it): the thread's colour, instead of the one read at the tip (`stereo_thread_colour`:
     the colour both views agree on). ``colours``: this image's `tip_colours` at ``tip``, when
-    already read (not read again).
+    already read (not read again). ``grounds``: backgrounds (BGR in [0, 1]) to show the thread
+    against instead of the one read at this tip (`both_grounds_gray`).
     """
+    if grounds is not None:
+        found = colours if colours is not None else tip_colours(image, tip)
+        if found is not None:
+            used = found.thread if thread is None else np.asarray(thread, np.float64)
+            made = both_grounds_gray(found.colour, used, grounds)
+            if made is not None:
+                return made if return_level else made[:2]
     gray, polarity, level = _contrast_gray(image, tip, thread, colours)
     return (gray, polarity, level) if return_level else (gray, polarity)
 
@@ -295,6 +303,58 @@ def black_likeness(colours: TipColours) -> float:
     darkening of it (a blue thread on a dark green board, a bright thread) reads near or below 0."""
     d = colours.thread - colours.background
     return float(-(colours.background @ d) / max(float(d @ d), 1e-12))
+
+
+# `distinct_grounds`: the thread must stand out of every blend of the two grounds by at least this
+# share of its least contrast against either (a thread whose colour lies between a glare's white
+# and the tissue's pink is no brighter than their blurred rims in any grey).
+GROUNDS_MIN_SHARE = 0.5
+
+
+def distinct_grounds(thread: np.ndarray, grounds: list[np.ndarray], min_cos: float = STEREO_COLOUR_MIN_COS,
+                     min_share: float = GROUNDS_MIN_SHARE) -> bool:
+    """Whether the thread (BGR in [0, 1]) lies against two different grounds (each view's
+    background at its tip) that `both_grounds_gray` can show it against at once: its directions
+    from the two disagree (cosine below ``min_cos``, as two views' readings do in
+    `stereo_thread_colour`; grounds that agree need no second look) and its colour lies away from
+    every blend of them (its distance from the segment between the grounds at least ``min_share``
+    of its distance from the nearer ground)."""
+    a, b = (np.asarray(thread, np.float64) - np.asarray(g, np.float64) for g in grounds)
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if min(na, nb) < 1e-6 or float(a @ b) / (na * nb) >= min_cos:
+        return False
+    e = b - a
+    nearest = a + float(np.clip(-(a @ e) / max(float(e @ e), 1e-12), 0.0, 1.0)) * e  # thread less the nearest blend
+    return float(np.linalg.norm(nearest)) >= min_share * min(na, nb)
+
+
+def both_grounds_gray(colour: np.ndarray, thread: np.ndarray, grounds: list[np.ndarray]) -> tuple[np.ndarray, str, float] | None:
+    """A grey image in which the thread stands out of several grounds at once, and its
+    polarity ("bright") and level: at each pixel the least of its projections onto each
+    direction d_i = thread - ground_i, each scaled so that its ground reads 0 and the thread 1
+    ((c - g_i)·d_i / d_i·d_i), times the least of the grounds' own contrasts (|d|² / Σ|d|, as
+    `contrast_gray` gives for one ground) and shifted into [0, 1]. Where the two views' tips lie on
+    different grounds (one on a dark cavity, the other on pink tissue) the thread crosses both:
+    a projection on one ground's direction alone leaves it darker than the other ground (a grey
+    in which it changes polarity along its length), the lesser of the two leaves every ground
+    below it. With grounds that agree it is `contrast_gray`'s grey up to a shift. ``colour``:
+    `unit_colour` of the image; None where the thread has a ground's own colour."""
+    thread = np.asarray(thread, np.float64)
+    ds = [thread - np.asarray(g, np.float64) for g in grounds]
+    if not ds or min(float(np.abs(d).sum()) for d in ds) < 1e-4:
+        return None
+    scale = min(float(d @ d) / float(np.abs(d).sum()) for d in ds)
+    height, width = colour.shape[:2]
+    base = 0.5 * (1.0 - scale)  # the grounds at base, the thread at base + scale
+    least = None
+    for d, g in zip(ds, grounds):
+        weights = (d / float(d @ d)).reshape(1, 3).astype(np.float32)
+        proj = cv2.transform(colour, weights).reshape(height, width)
+        proj -= np.float32(float(np.asarray(g, np.float64) @ d) / float(d @ d))
+        least = proj if least is None else np.minimum(least, proj, out=least)
+    gray = least * np.float32(scale) + np.float32(base)
+    np.clip(gray, 0.0, 1.0, out=gray)
+    return np.ascontiguousarray(gray, dtype=np.float32), "bright", float(base + scale)
 
 
 def _contrast_gray(image: np.ndarray, tip: np.ndarray | None, thread: np.ndarray | None = None,

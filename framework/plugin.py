@@ -208,6 +208,10 @@ class FilterParams(Params):
         True,
         description="with grey='contrast': the two views' thread colours at the tip are compared, and where their directions from the background disagree (one view read a shadow, a crease or a highlight) the reading that shows a line ending at the tip more clearly in both views is used in both (`stereo_thread_colour`); off: each view its own",
     )
+    stereo_grounds: Literal["own", "both"] = Field(
+        "own",
+        description="with stereo_colour, where the views' readings disagree: 'own' shows the chosen thread colour against each view's own background at its tip; 'both' against both views' backgrounds at once where they are different grounds (`imageops.distinct_grounds`), the lesser of the two contrasts at each pixel (`imageops.both_grounds_gray`): a tip that lies on a patch of another ground in one view (a dark cavity) makes the thread brighter than that ground only, and the thread crosses the other one too",
+    )
 
 
 class Filter(Plugin):
@@ -292,7 +296,7 @@ class Filter(Plugin):
         """With ``stereo_colour`` (grey='contrast'): where the two views read the thread's colour
         at the tip differently (`stereo_thread_colour`), the view whose reading lost is filtered
         again with the other's."""
-        from .imageops import stereo_thread_colour
+        from .imageops import distinct_grounds, stereo_thread_colour
 
         try:
             seen = self.__dict__.get("_seen", {})  # each view's image, tip and reading (`run`)
@@ -302,14 +306,18 @@ class Filter(Plugin):
             thread = stereo_thread_colour(found, {v: seen[v][1] for v in seen})
             if thread is None:
                 return outputs
+            grounds = [found[v].background for v in ("left", "right")]
+            if self.params.stereo_grounds != "both" or not distinct_grounds(thread, grounds):  # type: ignore[attr-defined]
+                grounds = None
             out = dict(outputs)
             for view in ("left", "right"):
-                if np.array_equal(thread, found[view].thread):
+                if grounds is None and np.array_equal(thread, found[view].thread):
                     continue
                 image, tip, valid, box, colours = seen[view]
                 out[view] = self._filter(image, tip, valid, box, lambda name, value, v=view: ctx.log(name, value, view=v),
-                                         thread=thread, colours=colours)
-                ctx.log("colour_from_other_view", np.asarray(thread, np.float32), view=view)
+                                         thread=thread, colours=colours, grounds=grounds)
+                if not np.array_equal(thread, found[view].thread):
+                    ctx.log("colour_from_other_view", np.asarray(thread, np.float32), view=view)
             return out
         finally:
             self._seen = {}
@@ -334,7 +342,7 @@ class Filter(Plugin):
         return glare
 
     def _filter(self, image: np.ndarray, tip: Any, valid: np.ndarray | None, box: Any, log: Callable[[str, Any], None],
-                thread: np.ndarray | None = None, colours: Any = None) -> dict[str, Any]:
+                thread: np.ndarray | None = None, colours: Any = None, grounds: list[np.ndarray] | None = None) -> dict[str, Any]:
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
         ``colours`` the readings at the tip when already made, `tip_colours`), and how much a
@@ -348,10 +356,11 @@ class Filter(Plugin):
         likeness = float("nan")
         if p.grey == "contrast":  # type: ignore[attr-defined]
             colours = colours if colours is not None or tip is None else tip_colours(image, tip)
-            gray, at_tip, level = contrast_gray(image, tip, return_level=True, thread=thread, colours=colours)
+            gray, at_tip, level = contrast_gray(image, tip, return_level=True, thread=thread, colours=colours, grounds=grounds)
             if level is not None:  # the colour gave the grey (not the luma fallback)
                 used = colours.thread if thread is None else np.asarray(thread, np.float64)
-                likeness = black_likeness(TipColours(colours.colour, used, colours.background))
+                likeness = min(black_likeness(TipColours(colours.colour, used, ground))
+                               for ground in (grounds if grounds is not None else [colours.background]))
         else:
             gray = to_gray(image)
             at_tip = auto_polarity(gray, tip) if polarity in ("auto", "local") else polarity

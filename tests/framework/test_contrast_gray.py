@@ -103,3 +103,77 @@ def test_filter_reconcile_filters_again_the_view_that_read_another_colour():
     mended = frangi.reconcile(outputs, _view(None))
     assert mended["left"]["response"] is outputs["left"]["response"]
     assert mended["right"]["response"][60, 80] > 0.5 and np.allclose(mended["right"]["response"], outputs["left"]["response"])
+
+
+# ---------------------------------------------------- a tip on another ground in one view
+PINK, BROWN, VIOLET = (115, 122, 209), (57, 61, 93), (130, 60, 120)  # BGR, after 9201 0041-porcine-bright
+
+
+def _two_grounds(tip_on_brown: bool):
+    """A violet thread along row 60 from x 20 to 150; pink tissue, and in the view whose tip lies
+    on it a dark cavity from x 120 on. The tip is the thread's right end (x 150)."""
+    img = np.zeros((120, 170, 3), np.uint8)
+    img[:] = PINK
+    if tip_on_brown:
+        img[:, 120:] = BROWN
+    cv2.line(img, (20, 60), (150, 60), VIOLET, 3, lineType=cv2.LINE_AA)
+    rng = np.random.default_rng(1)
+    return np.clip(img + rng.normal(0, 1.5, img.shape), 0, 255).astype(np.uint8), np.array([150.0, 60.0])
+
+
+def test_both_grounds_grey_keeps_the_thread_above_each_ground():
+    from suturekit.framework.imageops import both_grounds_gray, tip_colours
+
+    img, tip = _two_grounds(tip_on_brown=True)
+    other, _ = _two_grounds(tip_on_brown=False)
+    own = tip_colours(img, tip)
+    grounds = [own.background, tip_colours(other, tip).background]
+    gray, _ = contrast_gray(img, tip, colours=own)  # brighter than the cavity, darker than the tissue
+    assert gray[60, 135] > gray[30, 135] + 0.05 and gray[60, 60] < gray[30, 60] - 0.05
+    both, polarity, level = both_grounds_gray(own.colour, own.thread, grounds)
+    assert polarity == "bright" and 0.0 <= both.min() and both.max() <= 1.0
+    for x in (40, 60, 100, 130, 140):  # on the tissue and on the cavity
+        assert both[60, x] > both[30, x] + 0.05, x
+    assert abs(level - float(np.median(both[60, 30:110]))) < 0.05
+
+
+def test_both_grounds_grey_with_one_ground_is_the_contrast_grey_shifted():
+    from suturekit.framework.imageops import both_grounds_gray, tip_colours
+
+    img, tip = _scene((200, 40, 60), (40, 45, 111))
+    found = tip_colours(img, tip)
+    gray, _ = contrast_gray(img, tip, colours=found)
+    both, _, _ = both_grounds_gray(found.colour, found.thread, [found.background, found.background])
+    inside = (both > 0.001) & (both < 0.999) & (gray > 0.001) & (gray < 0.999)
+    assert inside.mean() > 0.9
+    shift = both[inside] - gray[inside]
+    assert np.ptp(shift) < 1e-4
+    assert both_grounds_gray(found.colour, found.thread, [found.thread]) is None  # the ground's own colour
+
+
+@pytest.mark.parametrize("grounds", ["own", "both"])
+def test_filter_reconcile_shows_the_thread_against_both_views_grounds(grounds):
+    img, tip = _two_grounds(tip_on_brown=True)
+    other, _ = _two_grounds(tip_on_brown=False)
+    frangi = Frangi(Frangi.Params(polarity="auto", grey="contrast", stereo_grounds=grounds))
+    views = {"left": other, "right": img}
+    outputs = {v: frangi.run({"image": views[v], "tip": tip}, _view(v)) for v in views}
+    mended = frangi.reconcile(outputs, _view(None))
+    response = mended["right"]["response"]
+    on_tissue = float(np.median(response[59:62, 40:100].max(axis=0)))
+    if grounds == "own":  # the thread changes polarity at the cavity's rim
+        assert on_tissue < 0.2
+    else:
+        assert on_tissue > 0.5 and float(np.median(mended["left"]["response"][59:62, 40:100].max(axis=0))) > 0.5
+        assert mended["left"]["black_likeness"] == pytest.approx(mended["right"]["black_likeness"])
+
+
+def test_distinct_grounds_needs_grounds_that_differ_and_a_thread_off_their_blends():
+    from suturekit.framework.imageops import distinct_grounds
+
+    pink, brown, white = (np.array(c, np.float64) / 255 for c in (PINK, BROWN, (238, 238, 253)))
+    violet = np.array(VIOLET, np.float64) / 255
+    assert distinct_grounds(violet, [pink, brown])
+    assert not distinct_grounds(violet, [pink, pink * 0.97])  # one ground, read twice
+    pale = 0.6 * white + 0.4 * pink + np.array([0.0, 0.0, 0.02])  # a pale thread between glare and tissue
+    assert not distinct_grounds(pale, [white, pink])
