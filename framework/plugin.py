@@ -204,6 +204,11 @@ class FilterParams(Params):
     highlight_level: float = Field(0.96, gt=0, le=1, description="with highlight_bridge: the fraction of full scale every channel of a highlight pixel reaches (0.96: 245 of 255)")
     highlight_min_area_px: int = Field(0, ge=0, description="with highlight_bridge: highlights of fewer pixels are left as they are (0: every one)")
     highlight_grow_px: int = Field(2, ge=0, le=20, description="with highlight_bridge: the highlights are grown by this much (their blurred rim)")
+    highlight_dark_min_area_px: int = Field(0, ge=0, description="with highlight_dark: only highlights of at least this many pixels (a band a thread crosses, not the speckles of wet tissue)")
+    highlight_dark: bool = Field(
+        False,
+        description="with highlight_bridge: inside the highlights the response is at least a dark line's in luma (a thread that crosses the glare is darker than it, whatever its colour; in the contrast grey its contrast there can vanish)",
+    )
     stereo_colour: bool = Field(
         True,
         description="with grey='contrast': the two views' thread colours at the tip are compared, and where their directions from the background disagree (one view read a shadow, a crease or a highlight) the reading that shows a line ending at the tip more clearly in both views is used in both (`stereo_thread_colour`); off: each view its own",
@@ -322,14 +327,15 @@ class Filter(Plugin):
         finally:
             self._seen = {}
 
-    def _glare(self, image: np.ndarray, box: Any) -> np.ndarray:
+    def _glare(self, image: np.ndarray, box: Any, min_area: int | None = None) -> np.ndarray:
         """`highlight_mask` of ``image`` (HxW bool), computed in the filter's ``box`` only (with
         the growth's reach around it: the response outside the box is 0 anyway); highlights
         are counted for ``highlight_min_area_px`` within that window."""
         from .imageops import check_box, highlight_mask
 
         p = self.params
-        args = (p.highlight_level, p.highlight_min_area_px, p.highlight_grow_px)  # type: ignore[attr-defined]
+        area = p.highlight_min_area_px if min_area is None else max(min_area, p.highlight_min_area_px)  # type: ignore[attr-defined]
+        args = (p.highlight_level, area, p.highlight_grow_px)  # type: ignore[attr-defined]
         if box is None:
             return highlight_mask(image, *args)
         x0, y0, x1, y1 = check_box(box, image.shape)
@@ -379,7 +385,18 @@ class Filter(Plugin):
                 glare &= valid
             if glare.any():
                 log("highlight", glare)
-                response = np.where(glare, np.maximum(response, np.float32(p.highlight_bridge)), response)  # type: ignore[attr-defined]
+                raised = np.maximum(response, np.float32(p.highlight_bridge))  # type: ignore[attr-defined]
+                response = np.where(glare, raised, response)
+                big = self._glare(image, box, min_area=p.highlight_dark_min_area_px) if p.highlight_dark else None  # type: ignore[attr-defined]
+                if big is not None and valid is not None:
+                    big &= valid
+                if big is not None and big.any():
+                    # every colour is darker than the clipped white: the thread there is the
+                    # dark line in luma (in a colour direction its contrast can vanish)
+                    ys, xs = np.nonzero(big)
+                    within = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
+                    under, _ = self.enhance_thread(to_gray(image) if p.grey == "contrast" else gray, "dark", contrast, within)  # type: ignore[attr-defined]
+                    response = np.where(big, np.maximum(response, under), response)
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w, box=box)  # type: ignore[attr-defined]
         return {"response": response, "mask": mask, "scale": scale, "potential": pot, "black_likeness": likeness}

@@ -79,6 +79,18 @@ class ReconstructParams(Params):
     resample_px: float = Field(
         0.5, gt=0, le=10, description="spacing (pixels of the disparity space) at which the curve is resampled to measure its length"
     )
+    max_stretch: float = Field(
+        4.0, ge=0,
+        description="the 3D thread may be at most this many times as long as its course at one depth (each point moved along its ray to the median depth; 1 for a thread parallel to the image, 4 for one inclined 76 degrees from it all along): beyond it the depth swings along the thread, the two views' traces are not of one thread (a tip on clutter in one view), and the reconstruction fails (0: no check)",
+    )
+
+
+def stretch(points: np.ndarray) -> float:
+    """How many times as long the (N, 3) camera-frame polyline is as its course at one depth: each
+    point moved along its ray from the camera centre to the median depth (`ReconstructParams.max_stretch`)."""
+    pts = np.asarray(points, dtype=np.float64)
+    flat = pts * (np.median(pts[:, 2]) / pts[:, 2])[:, None]
+    return polyline_length(pts) / max(polyline_length(flat), 1e-12)
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -356,4 +368,9 @@ def reconstruct(
     dense_mm = triangulate(dense, rectification)  # a rotation keeps lengths: stay rectified
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(dense_mm)) and np.all(dense_mm[:, 2] > 0)):
         raise ReconstructionError("the fitted thread passes behind the cameras (degenerate disparities)", stage=STAGE)
+    if params.max_stretch > 0 and (found := stretch(dense_mm)) > params.max_stretch:
+        raise ReconstructionError(
+            f"the 3D thread would be {found:.1f} times as long as its course at one depth (reconstruct.max_stretch "
+            f"{params.max_stretch:g}): its depth swings along it, so the two views' traces are not of one thread", stage=STAGE,
+        )
     return points, polyline_length(dense_mm)

@@ -285,3 +285,4 @@ def test_highlight_mask_finds_clipped_pixels_in_every_channel():
     assert np.array_equal(highlight_mask(image.astype(np.uint16) * 257, grow_px=0), mask)
     assert np.array_equal(highlight_mask(image / 255.0, grow_px=0), mask)
     assert highlight_mask(image[..., 1], grow_px=0).sum() == 101
+

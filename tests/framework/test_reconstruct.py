@@ -245,3 +245,24 @@ def test_theil_sen_lines_take_the_nanmedian_path_only_where_a_slope_is_missing()
     keep = ~((a == 0) & (b == 1))
     slope0 = np.median((d[0, b[keep]] - d[0, a[keep]]) / (s[0, b[keep]] - s[0, a[keep]]))
     assert _theil_sen_at(s, d, at)[0] == pytest.approx(np.median(d[0] - slope0 * s[0]) + slope0 * at[0])
+
+
+def test_a_thread_whose_depth_swings_along_it_is_not_reconstructed():
+    # 9201 0002-noise, learned tip: the right view's tip on clutter 345 px off, its trace paired
+    # with the left thread's gave disparities that swing, depths of 0.47-8.6 m, "8291 mm"
+    from suturekit.framework.reconstruct import stretch
+
+    rect, left, right, truth, _ = exact_matches()
+    points, _ = reconstruct(left, right, rect)
+    assert 1.0 <= stretch(points) < 1.5
+    flat = np.array([[0.0, 0.0, 100.0], [10.0, 0.0, 100.0], [20.0, 0.0, 100.0]])
+    assert stretch(flat) == pytest.approx(1.0)
+    deep = np.array([[0.0, 0.0, 100.0], [0.0, 0.0, 200.0], [0.0, 0.0, 300.0]])  # along one ray
+    assert stretch(deep) > 1e6
+    swing = right.copy()
+    swing[:, 0] += 0.45 * (left[:, 0] - right[:, 0]) * np.sin(np.linspace(0.0, 12 * np.pi, len(right)))
+    with pytest.raises(ReconstructionError, match="times as long as its course at one depth") as err:
+        reconstruct(left, swing, rect, ReconstructParams(max_disparity_jump_px=1e6))
+    assert err.value.stage == "reconstruct"
+    _, length = reconstruct(left, swing, rect, ReconstructParams(max_disparity_jump_px=1e6, max_stretch=0))
+    assert length > 4 * polyline_length(truth)  # what the check refuses

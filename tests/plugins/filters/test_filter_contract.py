@@ -163,3 +163,29 @@ def test_a_trace_bridges_a_highlight_over_the_thread():
         ends[bridge] = trace["end"]
     assert ends[0.0][0] < 32.0
     assert ends[0.3][0] > 70.0 and abs(ends[0.3][1] - 32.0) < 2.0
+
+
+@pytest.mark.parametrize("cls", [Frangi])  # (Sato's response is the line's contrast, here about the bridge's level)
+def test_highlight_dark_shows_a_coloured_thread_that_crosses_the_glare(cls):
+    """A teal thread on pink tissue along row 32, crossing a clipped band (columns 30-50) where it
+    is lighter (as 9201 0034-porcine-bright): in the contrast grey from its tip its colour
+    direction all but loses it against the white, in luma it is the dark line there."""
+    import cv2
+
+    image = np.zeros((64, 81, 3), np.uint8)
+    image[:] = (115, 122, 209)
+    image[:, 30:51] = 255
+    cv2.line(image, (0, 32), (29, 32), (138, 163, 164), 5)
+    cv2.line(image, (51, 32), (80, 32), (138, 163, 164), 5)
+    cv2.line(image, (30, 32), (50, 32), (160, 185, 170), 5)
+    tip = np.array([4.0, 32.0])
+    params = dict(polarity="auto", grey="contrast", highlight_bridge=0.3, highlight_grow_px=4)
+    plain = cls(cls.Params(**params)).run({"image": image, "tip": tip}, context())
+    under = cls(cls.Params(**params, highlight_dark=True)).run({"image": image, "tip": tip}, context())
+    assert plain["mask"][32, 36:45].all()  # the glare's grown rim covers the thread
+    assert plain["response"][32, 36:45].max() < 0.35  # the bridge's level, no line
+    assert under["response"][32, 36:45].min() > 0.5 and under["response"][20, 36:45].max() < 0.35
+    glare = under["response"] != plain["response"]
+    assert not glare[:, :26].any() and not glare[:, 55:].any()  # only in and at the glare
+    small = cls(cls.Params(**params, highlight_dark=True, highlight_dark_min_area_px=2000)).run({"image": image, "tip": tip}, context())
+    np.testing.assert_array_equal(small["response"], plain["response"])  # a highlight of 21 x 64 px is below that
