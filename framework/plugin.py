@@ -300,7 +300,9 @@ class Filter(Plugin):
     def reconcile(self, outputs: dict[str, dict[str, Any]], ctx: StageContext) -> dict[str, dict[str, Any]]:
         """With ``stereo_colour`` (grey='contrast'): where the two views read the thread's colour
         at the tip differently (`stereo_thread_colour`), the view whose reading lost is filtered
-        again with the other's."""
+        again with the other's; with ``stereo_grounds`` 'both', where the two tips' backgrounds
+        are different grounds (`distinct_grounds`), both views are filtered again with the chosen
+        colour against both grounds (`both_grounds_gray`)."""
         from .imageops import distinct_grounds, stereo_thread_colour
 
         try:
@@ -351,8 +353,10 @@ class Filter(Plugin):
                 thread: np.ndarray | None = None, colours: Any = None, grounds: list[np.ndarray] | None = None) -> dict[str, Any]:
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
-        ``colours`` the readings at the tip when already made, `tip_colours`), and how much a
-        black spot looks like the thread in that grey (`black_likeness`)."""
+        ``colours`` the readings at the tip when already made, `tip_colours`, ``grounds`` the
+        backgrounds to show it against instead of this tip's, `both_grounds_gray`), and how much
+        a black spot looks like the thread in that grey (`black_likeness`, against the least
+        favourable ground)."""
         from .imageops import TipColours, auto_polarity, black_likeness, contrast_gray, local_polarity, tip_colours, tip_contrast, to_gray
         from .potential import potential_image
 
