@@ -132,7 +132,8 @@ def check_stereo(
     decision, trace = stereo_retrace(
         centerlines, tips, candidates, retrace,
         row_px=params.stereo_row_px, shorten_row_px=params.stereo_shorten_row_px,
-        past_agreement=params.stereo_past_agreement, response_along=response_along if params.stereo_weak_extension > 0 else None,
+        past_agreement=params.stereo_past_agreement, accept_px=params.stereo_accept_px,
+        response_along=response_along if params.stereo_weak_extension > 0 else None,
         weak_extension=params.stereo_weak_extension, weak_own=params.stereo_weak_own,
         retrace_uncut=retrace_uncut if params.stereo_uncut_junction and params.junction_turn_deg < 180 else None,
         retrace_faint=retrace_faint if params.stereo_end_level is not None and 0 < params.stereo_end_level < params.end_level else None,
@@ -144,7 +145,8 @@ def check_stereo(
         # the other view lengthened to this one's end row: this one may have run past the end
         other = other_view(decision.view)
         lines = {**centerlines, decision.view: trace.centerline}
-        _, shorter = shorten_past_end(lines, tips, other, candidates, retrace, past_agreement=params.stereo_past_agreement)
+        _, shorter = shorten_past_end(lines, tips, other, candidates, retrace, past_agreement=params.stereo_past_agreement,
+                                      accept_px=params.stereo_accept_px)
         if shorter is not None:
             traces[other] = shorter
     return decision, traces

@@ -364,3 +364,21 @@ def test_stereo_retrace_reads_a_faint_end_again_where_the_end_rule_moved_it_off_
     lines = {"left": _line(200, 50, 300, 150), "right": _path((150, 50), (260, 120), (150, 122))}
     decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], pulled_back, row_px=20, retrace_faint=faint)
     assert payload != ("faint", "right", (250, 150))
+
+
+@pytest.mark.parametrize("accept_px, lengthened", [(8.0, False), (15.0, True)])
+def test_stereo_retrace_accepts_a_retrace_that_ends_a_little_short_of_the_row(accept_px, lengthened):
+    # the right view stopped at row 100 (a bend where the thread crosses its shadow, 9302
+    # 0008-dark); traced again from the left view's end row, 150, its own end rules stop it 12
+    # rows short of that row
+    lines = {"left": _line(200, 50, 300, 150), "right": _line(150, 50, 200, 100, n=50)}
+    ends = {"right": [(250, 150)], "left": []}
+
+    def retrace(view, end):
+        line = _line(*TIPS[view], 238, 138)  # 12 rows short of the end asked for
+        return line, (view, end)
+
+    decision, payload = stereo_retrace(lines, TIPS, lambda v, *a: ends[v], retrace, row_px=20, accept_px=accept_px)
+    assert (decision.view == "right" and payload == ("right", (250, 150))) is lengthened
+    if not lengthened:
+        assert payload is None
