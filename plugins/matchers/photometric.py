@@ -355,10 +355,7 @@ def refine_along_rows(
     reach = out.max() + iterations * search_px, out.min() - iterations * search_px
     left_crop, right_crop, local = _crops(left_image, right_image, patch, patch[..., 0].min() - max(reach[0], 0.0),
                                           patch[..., 0].max() - min(reach[1], 0.0))
-    size = local.shape[1]
-    reference = sample_cubic(left_crop, local).reshape(len(centres), size, -1)  # (N, P, C)
-    reference -= reference.mean(axis=1, keepdims=True)
-    rows = np.arange(len(centres))
+    reference = _references(left_crop, local)  # (N, P, C)
     # two patches that differ by noise of ``noise`` per sample differ by about this much: a
     # best match below it is no better than one at it (noiseless pictures of a straight thread
     # match "perfectly" anywhere along it)
@@ -370,7 +367,7 @@ def refine_along_rows(
                              native=native)
         best, i, offset, strict = _least_cost(cost)
         found = shifts[i] + offset * step_px
-        ok = strict & (cost.max(axis=1) >= min_contrast * np.maximum(cost[rows, best], floor))
+        ok = _lines_up(cost, best, strict, min_contrast, floor)
         # the shifts along the arc, nothing at the measured points on either side of each stretch
         knots_s = np.concatenate([centres[ok], ties])
         knots_v = np.concatenate([found[ok], np.zeros(len(ties))])
@@ -430,15 +427,27 @@ def measure_end(
     given = out[-1]
     left_crop, right_crop, local = _crops(left_image, right_image, patch, patch[..., 0].min() - max(given + search_px, 0.0),
                                           patch[..., 0].max() - min(given - search_px, 0.0))
-    reference = sample_cubic(left_crop, local).reshape(1, local.shape[1], -1)
-    reference -= reference.mean(axis=1, keepdims=True)
+    reference = _references(left_crop, local)
     cost = shifted_costs(right_crop, local, (given + shifts)[None], reference, native=native)
     best, i, offset, strict = _least_cost(cost)
-    floor = 2.0 * reference[0].size * noise**2
-    if strict[0] and cost.max() >= min_contrast * max(float(cost[0, best[0]]), floor):
+    if _lines_up(cost, best, strict, min_contrast, 2.0 * reference[0].size * noise**2)[0]:
         out[-1] = given + shifts[i[0]] + offset[0] * step_px
         measured[-1] = True
     return out, measured
+
+
+def _references(left_crop: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """The left image's patches at ``local`` (N, P, 2), each less its own mean: (N, P, C)."""
+    reference = sample_cubic(left_crop, local).reshape(len(local), local.shape[1], -1)
+    reference -= reference.mean(axis=1, keepdims=True)
+    return reference
+
+
+def _lines_up(cost: np.ndarray, best: np.ndarray, strict: np.ndarray, min_contrast: float, floor: float) -> np.ndarray:
+    """Per row of ``cost`` (N, K), whether its least (at ``best``, ``strict``: `_least_cost`)
+    marks a shift the patch lines up at: the worst shift's difference at least ``min_contrast``
+    times the best one's, the best one's taken as at least ``floor`` (what noise alone gives)."""
+    return strict & (cost.max(axis=1) >= min_contrast * np.maximum(cost[np.arange(len(cost)), best], floor))
 
 
 def _smooth_within(arc: np.ndarray, values: np.ndarray, stretches, sigma_px: float) -> np.ndarray:
@@ -550,8 +559,7 @@ def strip_costs(
     patch = _strips(centres, tangent, along_px, across_px)
     left_crop, right_crop, patch = _crops(left_image, right_image, patch, patch[..., 0].min() - max(shifts.max(), 0.0),
                                           patch[..., 0].max() - min(shifts.min(), 0.0))
-    reference = sample_cubic(left_crop, patch).reshape(len(centres), patch.shape[1], -1)  # (N, P, C)
-    reference -= reference.mean(axis=1, keepdims=True)
+    reference = _references(left_crop, patch)  # (N, P, C)
     energy = np.einsum("npc,npc->n", reference, reference)
     scale = 1.0 / np.maximum(energy, 1e-6 * reference[0].size)
     if native:
