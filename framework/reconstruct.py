@@ -234,9 +234,10 @@ def _spline_for_noise(t: np.ndarray, values: np.ndarray, noise_px: float):
 SMOOTHING_LADDER_PX = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0)
 
 
-SETTLED_CHANGE = 1e-3  # a step of the ladder that changes the length by less has settled
+SETTLED_CHANGE = 1e-3  # a step of the ladder that changes the length by about this much or less has settled
 NOISY_CHANGE = 5e-3  # a first step that changes it by more: the light steps still remove noise
-NOISY_MIN_PX = 12.0  # then, if nothing settles, the flattest step from this rung on
+NOISY_MIN_PX = 12.0  # then, if nothing settles, the flattest steps from this rung on
+UNSETTLED_SPREAD = 0.5  # unsettled: a step whose change is (1 + this) times the least weighs 1/e as much
 LADDER_MAX_POINTS = 250  # the smoothing search runs on at most about this many points
 
 
@@ -256,6 +257,16 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     3 px against +1.3 % at 16 px). A few keypoints far apart start the ladder at half their
     spacing, where its first steps already cut the bends the sampling left: steep for a curly
     thread, noise or none.
+
+    Both choices are soft (`ladder_weights`): a step settles with weight exp(-change /
+    `SETTLED_CHANGE`), the first to settle taking what the lighter ones left, and what no step
+    took goes to the flattest steps. The smoothing length is the weighted geometric mean of the
+    rungs. A hard threshold made the length jump with the data: two centrelines a few tenths of
+    a pixel apart (the same scene traced with and without a sub-pixel change) settled at 3 and
+    at 16 px, 99.8 and 97.4 mm for a 100 mm thread (tuning scene 8181 0134-dark), as a chance
+    flat step fell just under the bar or just over it. Soft, the mean length error within 5 % on
+    the 546 tuning scenes (truth tip) fell from 0.3586 to 0.3518 %, on the 168 validation scenes
+    from 0.3957 to 0.3905 %.
     """
     # The smoothing length is in pixels of arc, whatever the point density (lambda scales with
     # it), so the search may run on every k-th point: the spline fit is linear but slow per point.
@@ -268,31 +279,36 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     ladder = [h * scale for h in SMOOTHING_LADDER_PX]
 
     splines = SmoothingSplines(t)  # every rung fits at the same t
-
-    def length(h: float) -> float:
-        return polyline_length(triangulate(smoothing_spline(t, uvd, h, splines=splines)(dense_t), rectification))
-
-    # Climb only as far as the first settled step (each rung is two spline fits).
-    lengths = [length(ladder[0])]
-    changes: list[float] = []
-    for h in ladder[1:]:
-        lengths.append(length(h))
-        changes.append(abs(lengths[-1] - lengths[-2]) / max(lengths[-1], 1e-12))
-        if changes[-1] < SETTLED_CHANGE:
-            return ladder[len(changes) - 1]
-    return unsettled_smoothing_px(ladder, changes, dense=scale == 1.0)
+    lengths = np.array([
+        polyline_length(triangulate(smoothing_spline(t, uvd, h, splines=splines)(dense_t), rectification)) for h in ladder
+    ])
+    changes = np.abs(np.diff(lengths)) / np.maximum(lengths[1:], 1e-12)
+    weights = ladder_weights(list(changes), dense=scale == 1.0)
+    return float(np.exp(weights @ np.log(ladder)))
 
 
-def unsettled_smoothing_px(ladder: list[float], changes: list[float], *, dense: bool) -> float:
-    """The smoothing length when no step of the ladder settled the length (see
-    `auto_smoothing_px`): the lower rung of the flattest step, ``changes[i]`` being the relative
-    change of the length from ``ladder[i]`` to ``ladder[i + 1]``. For a ``dense`` centreline
-    whose first step changes the length by more than `NOISY_CHANGE`, only the steps from
-    `NOISY_MIN_PX` on count (noise is still being removed below)."""
+def ladder_weights(changes: list[float], *, dense: bool) -> np.ndarray:
+    """How much each rung of the smoothing ladder counts (`auto_smoothing_px`), ``changes[i]``
+    being the relative change of the length from rung i to rung i + 1 (one rung more than
+    changes; the last rung only ever as a step's upper end). Step i settles with weight
+    s_i = exp(-changes[i] / `SETTLED_CHANGE`) and rung i takes s_i times what the lighter steps
+    left; the rest (the ladder's chance of never settling) goes to the flattest steps, each
+    weighing exp(-(changes[i] / least - 1) / `UNSETTLED_SPREAD`): of the whole ladder, or for a
+    ``dense`` centreline whose first step changes the length by more than `NOISY_CHANGE` only of
+    the steps from `NOISY_MIN_PX` on (noise is still being removed below). Sums to 1."""
+    c = np.asarray(changes, dtype=np.float64)
+    weights = np.zeros(len(c) + 1)
+    left = 1.0
+    for i, settled in enumerate(np.exp(-c / SETTLED_CHANGE)):
+        weights[i] = left * settled
+        left *= 1.0 - settled
     first = 0
-    if dense and changes[0] > NOISY_CHANGE:
-        first = min(int(np.searchsorted(ladder, NOISY_MIN_PX)), len(changes) - 1)
-    return ladder[first + int(np.argmin(changes[first:]))]
+    if dense and c[0] > NOISY_CHANGE:
+        first = min(int(np.searchsorted(np.asarray(SMOOTHING_LADDER_PX), NOISY_MIN_PX)), len(c) - 1)
+    rest = c[first:]
+    flat = np.exp(-(rest / max(float(rest.min()), 1e-12) - 1.0) / UNSETTLED_SPREAD)
+    weights[first:first + len(rest)] += left * flat / flat.sum()
+    return weights
 
 
 def _curve(uvd: np.ndarray, params: ReconstructParams, rectification):

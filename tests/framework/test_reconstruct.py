@@ -30,7 +30,7 @@ from suturekit.framework.reconstruct import (
     reconstruct,
     robust_disparity_outliers,
     triangulate,
-    unsettled_smoothing_px,
+    ladder_weights,
 )
 from suturekit.framework.stereo import Rectification
 from suturekit.framework.synth import SCENARIOS, layout_scene
@@ -222,14 +222,30 @@ def test_robust_disparity_outliers_find_a_bad_run_and_keep_the_good_points_besid
 
 
 def test_an_unsettled_ladder_skips_the_light_steps_only_for_noisy_dense_centrelines():
-    ladder = [2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0]
+    ladder = np.log([2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0])
     # noise: the length falls steeply at first; 3 -> 4 happens to be flatter than 12 -> 16 and 16 -> 24 are
     noisy = [0.012, 0.007, 0.019, 0.017, 0.022, 0.010, 0.008]
-    assert unsettled_smoothing_px(ladder, noisy, dense=True) == 16.0
-    assert unsettled_smoothing_px(ladder, noisy, dense=False) == 3.0  # sparse keypoints: the flattest step
+    dense = ladder_weights(noisy, dense=True)
+    assert dense.sum() == pytest.approx(1.0)
+    assert dense[:5].sum() < 0.01 and np.argmax(dense) == 6  # the flattest step from 12 px on
+    assert 12.0 < np.exp(dense @ ladder) < 16.0
+    sparse = ladder_weights(noisy, dense=False)  # sparse keypoints: the flattest step of all
+    assert np.argmax(sparse) == 1 and np.exp(sparse @ ladder) < 0.5 * np.exp(dense @ ladder)
     # a clean thread whose bends shrink from the start: the flattest step, wherever it is
     clean = [0.002, 0.0015, 0.005, 0.004, 0.006, 0.004, 0.003]
-    assert unsettled_smoothing_px(ladder, clean, dense=True) == 3.0
+    assert np.argmax(ladder_weights(clean, dense=True)) == 1
+
+
+def test_the_ladder_settles_softly_and_exact_data_at_once():
+    ladder = np.log([2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0])
+    exact = [1e-7, 1e-7, 1e-6, 1e-6, 2e-6, 4e-6, 8e-6]
+    assert np.exp(ladder_weights(exact, dense=True) @ ladder) == pytest.approx(2.0, rel=1e-3)
+    # a step just under or just over 0.1 % gives nearly the same smoothing, not 3 or 16 px
+    under = [0.006, 0.00095, 0.004, 0.004, 0.003, 0.0025, 0.002]
+    over = [0.006, 0.00105, 0.004, 0.004, 0.003, 0.0025, 0.002]
+    h_under, h_over = (np.exp(ladder_weights(c, dense=True) @ ladder) for c in (under, over))
+    assert abs(np.log(h_under / h_over)) < 0.1
+    assert 3.0 < h_under < 16.0
 
 
 def test_theil_sen_lines_take_the_nanmedian_path_only_where_a_slope_is_missing():
