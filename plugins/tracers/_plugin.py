@@ -17,6 +17,7 @@ from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_res
 from ._common import Trace, TracerParams, output_sampling, reached_window, valid_region
 from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
+from ._silhouette import centre_on_silhouette
 from ._stereo import StereoDecision, ends_on_row, other_view, shorten_past_end, stereo_retrace
 
 VIEWS = ("left", "right")
@@ -210,6 +211,26 @@ def contrast_ends(
     return moved
 
 
+def silhouette_centres(
+    prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], params: TracerParams
+) -> dict[str, np.ndarray]:
+    """Each view's centreline (image pixels) moved across the thread to the middle of its
+    silhouette in the image (`centre_on_silhouette`); views without an image keep theirs."""
+    if not params.silhouette_centre:
+        return {}
+    reach = params.silhouette_reach_px
+    moved: dict[str, np.ndarray] = {}
+    for view in VIEWS:
+        v = prepared[view]
+        if v.image is None or len(centerlines[view]) < 3:
+            continue
+        line = centre_on_silhouette(v.image, np.asarray(centerlines[view], np.float64) - v.offset,
+                                    anchor_px=params.silhouette_anchor_px if params.anchor_tip else 0.0,
+                                    reach_px=reach, ground_px=(reach - 4.0, reach), inner_px=reach - 6.0)
+        moved[view] = line + v.offset
+    return moved
+
+
 def trace_outputs(trace: Trace) -> dict[str, Any]:
     """A trace as the tracer kind's outputs."""
     return {"centerline": trace.centerline, "end": trace.end, "turning_point": trace.turning_point, "contour": trace.contour}
@@ -280,5 +301,11 @@ class TracerPlugin(Tracer):
             outputs = dict(outputs)
             for view, line in moved.items():
                 ctx.log("response_end", outputs[view]["end"], view=view)
+                outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
+        centred = silhouette_centres(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, p)
+        if centred:
+            outputs = dict(outputs)
+            for view, line in centred.items():
+                ctx.log("ridge_centerline", outputs[view]["centerline"], view=view)
                 outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
         return outputs
