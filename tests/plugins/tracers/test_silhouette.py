@@ -69,3 +69,12 @@ def test_a_grey_image_is_read_as_one_channel():
     moved = centre_on_silhouette(image, _line(52.5))
     # in grey the lit half stands out less than the shaded one, so its edge is found a little in
     assert np.abs(moved[15:-15, 1] - 50.0).max() < 1.0
+
+
+def test_a_reach_too_short_for_ground_and_edges_is_refused():
+    from pydantic import ValidationError
+    from suturekit.plugins.tracers._common import TracerParams
+
+    with pytest.raises(ValidationError, match="silhouette_reach_px"):
+        TracerParams(silhouette_reach_px=5.0)
+    assert TracerParams(silhouette_reach_px=8.0).silhouette_reach_px == 8.0
