@@ -297,6 +297,7 @@ def ladder_weights(changes: list[float], *, dense: bool) -> np.ndarray:
     ``dense`` centreline whose first step changes the length by more than `NOISY_CHANGE` only of
     the steps from `NOISY_MIN_PX` on (noise is still being removed below). Sums to 1."""
     c = np.asarray(changes, dtype=np.float64)
+    c = np.where(np.isfinite(c), c, np.inf)  # a rung whose curve could not be measured never settles
     weights = np.zeros(len(c) + 1)
     left = 1.0
     for i, settled in enumerate(np.exp(-c / SETTLED_CHANGE)):
@@ -306,7 +307,8 @@ def ladder_weights(changes: list[float], *, dense: bool) -> np.ndarray:
     if dense and c[0] > NOISY_CHANGE:
         first = min(int(np.searchsorted(np.asarray(SMOOTHING_LADDER_PX), NOISY_MIN_PX)), len(c) - 1)
     rest = c[first:]
-    flat = np.exp(-(rest / max(float(rest.min()), 1e-12) - 1.0) / UNSETTLED_SPREAD)
+    least = float(rest.min())
+    flat = np.exp(-(rest / max(least, 1e-12) - 1.0) / UNSETTLED_SPREAD) if np.isfinite(least) else np.ones(len(rest))
     weights[first:first + len(rest)] += left * flat / flat.sum()
     return weights
 

@@ -248,6 +248,16 @@ def test_the_ladder_settles_softly_and_exact_data_at_once():
     assert 3.0 < h_under < 16.0
 
 
+def test_a_ladder_rung_without_a_length_never_settles():
+    ladder = np.log([2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0])
+    weights = ladder_weights([np.nan, 0.0005, 0.003, 0.004, 0.003, 0.0025, 0.002], dense=True)
+    assert np.isfinite(weights).all() and weights.sum() == pytest.approx(1.0)
+    assert weights[0] == 0.0 and np.argmax(weights) == 1
+    nothing = ladder_weights([np.nan] * 7, dense=False)
+    assert np.isfinite(nothing).all() and nothing.sum() == pytest.approx(1.0)
+    assert np.isfinite(np.exp(nothing @ ladder))
+
+
 def test_theil_sen_lines_take_the_nanmedian_path_only_where_a_slope_is_missing():
     rng = np.random.default_rng(3)
     s = np.sort(rng.normal(size=(20, 8)), axis=1) * 30.0
