@@ -265,7 +265,7 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
     a pixel apart (the same scene traced with and without a sub-pixel change) settled at 3 and
     at 16 px, 99.8 and 97.4 mm for a 100 mm thread (tuning scene 8181 0134-dark), as a chance
     flat step fell just under the bar or just over it. Soft, the mean length error within 5 % on
-    the 546 tuning scenes (truth tip) fell from 0.3586 to 0.3518 %, on the 168 validation scenes
+    the 546 tuning scenes (truth tip) fell from 0.3585 to 0.3518 %, on the 168 validation scenes
     from 0.3957 to 0.3905 %.
     """
     # The smoothing length is in pixels of arc, whatever the point density (lambda scales with
