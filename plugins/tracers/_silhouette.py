@@ -5,9 +5,9 @@ peaks on the thread's axis only where the thread looks the same on both sides of
 lit from one side has one rim dark and the other pale, a thick thread with a specular stripe
 off its axis has one dark band wider than the other, and the ridge sits on the darker side, up
 to half the thread's width off its axis (2-3 px on the thick threads of the synthetic rigs,
-consistently on one side). That offset is the same in both views, so it survives the matching,
-and on a thread that bends it lengthens or shortens the 3D curve by the offset times the angle
-turned (+1.5 % on a tuning scene whose centrelines lay 2.4 px out on a 180 degree bend).
+consistently on one side). That offset is the same in both views, so it survives the matching:
+the 2D centreline is off by it, and on a thread that bends the 3D curve is longer or shorter by
+about the offset times the angle turned.
 
 The silhouette is where the thread's colour departs from the ground's. Across the thread at
 each centreline point the image is read along the normal; each side's ground colour is the
