@@ -526,6 +526,27 @@ def _ring(gray: np.ndarray, tip: np.ndarray) -> np.ndarray | None:
     return ring if ring.size else None
 
 
+def sample_cubic_window(image: np.ndarray, points: np.ndarray, convert=None) -> np.ndarray:
+    """`sample_cubic` of ``image`` (HxW, or HxWxC, any dtype) at ``points`` (..., 2), converting
+    only the part of the image the points reach: a margin for the cubic kernel's reach, clipped to
+    the image (whose replicated edge the crop's own then is), so the samples are those of the whole
+    image up to the float32 rounding of the shifted positions (a few 1e-6 of the values' range).
+    ``convert`` turns that crop into the field sampled (default: its values as float32;
+    `to_float` for [0, 1]). Returns (..., C) float32, C = 1 for a grey image."""
+    points = np.asarray(points, dtype=np.float64)
+    height, width = np.shape(image)[:2]
+    x0 = int(np.clip(np.floor(points[..., 0].min()) - 3, 0, width - 1))
+    y0 = int(np.clip(np.floor(points[..., 1].min()) - 3, 0, height - 1))
+    x1 = int(np.clip(np.ceil(points[..., 0].max()) + 4, x0 + 1, width))
+    y1 = int(np.clip(np.ceil(points[..., 1].max()) + 4, y0 + 1, height))
+    crop = np.asarray(image)[y0:y1, x0:x1]
+    field = np.asarray(crop, dtype=np.float32) if convert is None else convert(crop)
+    if field.ndim == 2:
+        field = field[..., None]
+    samples = sample_cubic(np.ascontiguousarray(field), points - np.array([x0, y0], dtype=np.float64))
+    return samples.reshape(points.shape[:-1] + (field.shape[2],))
+
+
 def sample_cubic(field: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``field`` (HxW, or HxWxC) at sub-pixel (x, y) ``points`` (..., 2) by cubic convolution
     (OpenCV's 4x4 kernel), edges replicated; float32 of the points' leading shape (and C). Smoother than bilinear,

@@ -283,11 +283,11 @@ def auto_smoothing_px(t: np.ndarray, uvd: np.ndarray, dense_t: np.ndarray, recti
         polyline_length(triangulate(smoothing_spline(t, uvd, h, splines=splines)(dense_t), rectification)) for h in ladder
     ])
     changes = np.abs(np.diff(lengths)) / np.maximum(lengths[1:], 1e-12)
-    weights = ladder_weights(list(changes), dense=scale == 1.0)
+    weights = ladder_weights(changes, dense=scale == 1.0)
     return float(np.exp(weights @ np.log(ladder)))
 
 
-def ladder_weights(changes: list[float], *, dense: bool) -> np.ndarray:
+def ladder_weights(changes: np.ndarray | list[float], *, dense: bool) -> np.ndarray:
     """How much each rung of the smoothing ladder counts (`auto_smoothing_px`), ``changes[i]``
     being the relative change of the length from rung i to rung i + 1 (one rung more than
     changes; the last rung only ever as a step's upper end). Step i settles with weight

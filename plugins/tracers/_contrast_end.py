@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
-from suturekit.framework.imageops import sample_cubic
+from suturekit.framework.imageops import sample_cubic_window
 
 from ._centerline import _arc_length, cut_at_arc, resample_polyline
 
@@ -87,18 +87,7 @@ def end_profile(
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     normals = np.column_stack([-direction[:, 1], direction[:, 0]])
     where = points[:, None, :] + _OFFSETS_PX[None, :, None] * normals[:, None, :]
-    # only the image's part round the samples is converted (a margin for the cubic kernel's
-    # reach and the replicated edge, so the crop changes nothing)
-    height, width = np.shape(image)[:2]
-    x0 = int(np.clip(np.floor(where[..., 0].min()) - 3, 0, width - 1))
-    y0 = int(np.clip(np.floor(where[..., 1].min()) - 3, 0, height - 1))
-    x1 = int(np.clip(np.ceil(where[..., 0].max()) + 4, x0 + 1, width))
-    y1 = int(np.clip(np.ceil(where[..., 1].max()) + 4, y0 + 1, height))
-    field = np.asarray(np.asarray(image)[y0:y1, x0:x1], dtype=np.float32)
-    if field.ndim == 2:
-        field = field[..., None]
-    samples = sample_cubic(field, where - np.array([x0, y0], dtype=np.float64))
-    samples = samples.reshape(len(points), len(_OFFSETS_PX), -1).astype(np.float64)
+    samples = sample_cubic_window(image, where).astype(np.float64)  # (points, offsets, channels)
     ref = (axis_s >= length - far) & (axis_s <= length - near)
     if ref.sum() < 5:
         return None
@@ -108,7 +97,7 @@ def end_profile(
     background = np.median(samples[ref][:, side].reshape(-1, samples.shape[2]), axis=0)
     difference = thread - background
     energy = float(difference @ difference)
-    if energy < 1e-12 * max(float(np.max(np.abs(field))), 1.0) ** 2:
+    if energy < 1e-12 * max(float(np.max(np.abs(samples))), 1.0) ** 2:  # no difference at the image's scale
         return None
     contrast = ((samples - background) @ difference) / energy  # 1 on the thread, 0 on the background
     # the thread's half-width: the run through the axis of the median profile at half contrast

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, median_filter
-from suturekit.framework.imageops import sample_cubic, to_float
+from suturekit.framework.imageops import sample_cubic_window, to_float
 
 from ._centerline import _arc_length, smooth_polyline, unit_normals
 
@@ -59,18 +59,7 @@ def silhouette_offsets(
     side = int(np.ceil(reach_px / step))
     grid = np.arange(-side, side + 1) * step
     where = points[read, None, :] + grid[None, :, None] * normals[read, None, :]
-    # only the part of the image the profiles reach is converted (and sampled: edges replicated as
-    # the whole image's would be, since the crop keeps a margin wider than the kernel's or ends at them)
-    height, width = np.asarray(image).shape[:2]
-    x0, y0 = (max(int(np.floor(where[..., k].min())) - 3, 0) for k in (0, 1))
-    x1, y1 = min(int(np.ceil(where[..., 0].max())) + 4, width), min(int(np.ceil(where[..., 1].max())) + 4, height)
-    if x1 <= x0 or y1 <= y0:
-        return zeros, normals
-    pixels = to_float(np.asarray(image)[y0:y1, x0:x1])
-    if pixels.ndim == 2:
-        pixels = pixels[..., None]
-    local = where - np.array([x0, y0], dtype=np.float64)
-    profile = sample_cubic(np.ascontiguousarray(pixels), local).reshape(len(read), len(grid), -1)  # float32
+    profile = sample_cubic_window(image, where, convert=to_float)  # (points read, offsets, channels) float32
     far = (np.abs(grid) >= ground_px[0]) & (np.abs(grid) <= ground_px[1])
     grounds = (np.median(profile[:, far & (grid < 0)], axis=1), np.median(profile[:, far & (grid > 0)], axis=1))
     inner = np.abs(grid) <= inner_px

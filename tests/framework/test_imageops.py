@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from suturekit.framework.imageops import auto_polarity, to_gray
+from suturekit.framework.imageops import auto_polarity, sample_cubic, sample_cubic_window, to_float, to_gray
 
 
 def test_uint8_and_uint16_scale_to_unit_range():
@@ -286,3 +286,19 @@ def test_highlight_mask_finds_clipped_pixels_in_every_channel():
     assert np.array_equal(highlight_mask(image / 255.0, grow_px=0), mask)
     assert highlight_mask(image[..., 1], grow_px=0).sum() == 101
 
+
+
+@pytest.mark.parametrize("channels", [None, 3])
+def test_sample_cubic_window_samples_as_the_whole_image_does(channels):
+    rng = np.random.default_rng(5)
+    shape = (60, 90) if channels is None else (60, 90, channels)
+    image = (rng.random(shape) * 255).astype(np.uint8)
+    inside = rng.uniform([10, 10], [50, 40], size=(7, 5, 2))
+    at_edge = np.array([[[-2.5, 3.0], [88.7, 59.4], [95.0, 70.0]]])  # on and past the image's edges
+    whole = image.astype(np.float32)
+    for points in (inside, at_edge):
+        got = sample_cubic_window(image, points)
+        want = sample_cubic(whole, points).reshape(points.shape[:-1] + (1 if channels is None else channels,))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * 255)  # float32 positions, shifted
+    scaled = sample_cubic_window(image, inside, convert=to_float)
+    np.testing.assert_allclose(scaled, sample_cubic_window(image, inside) / 255.0, rtol=1e-5, atol=1e-6)
