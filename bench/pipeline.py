@@ -12,11 +12,15 @@ clock. ``cpu`` is the process's CPU time per pair (all threads, the two views to
 work done, which time spent waiting does not count (on a virtual machine shared with other
 jobs it still grows with their load, by up to 1.6x here).
 
-On a virtual machine that hands freed memory back to its host, the first touch of fresh pages is
-slow (here 3.7 ms per MB) and makes the filter's time erratic (0.15-1.3 s for the same work);
-glibc's malloc can be told to keep what it frees:
-
-    MALLOC_ARENA_MAX=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=68719476736 .venv/bin/python bench/pipeline.py
+Memory. Leave glibc's malloc at its defaults: it serves arrays above 128 KiB from fresh mappings
+only until the first such array is freed, then raises that threshold (up to 32 MiB) so that later
+ones reuse the heap. Setting ``MALLOC_TRIM_THRESHOLD_`` alone turns that adjustment off and
+leaves the threshold at 128 KiB: every 1080p float image is then mapped afresh and its pages
+faulted in on first touch, which on this VM costs about 3.7 ms per MB.
+Measured on 2026-12-25 (`--pipeline best --pairs 6`, two rounds, the 1920x1080 total): defaults
+380 / 385 ms; ``MALLOC_TRIM_THRESHOLD_=68719476736`` alone 547 / 515 ms; with
+``MALLOC_MMAP_MAX_=0`` too 379 / 363 ms; ``MALLOC_ARENA_MAX=1 MALLOC_MMAP_MAX_=0
+MALLOC_TRIM_THRESHOLD_=68719476736`` 406 / 327 ms (peak memory 546-800 MB across them).
 """
 from __future__ import annotations
 

@@ -328,6 +328,75 @@ def distinct_grounds(thread: np.ndarray, grounds: list[np.ndarray], min_cos: flo
     return float(np.linalg.norm(nearest)) >= min_share * min(na, nb)
 
 
+# `ground_beside` / `beside_is_another_ground` (the filters' `thread_grounds`): the ground read in
+# a band round the thread's first response, both views pooled, joins the tips' where the thread's
+# direction from it and from every tip ground differ (cosine below `BESIDE_MIN_COS`), where the
+# thread stands clearly off its tip's ground in both views (`BESIDE_MIN_CONTRAST`, the distance
+# in BGR of [0, 1]: a faint thread's colour read at its tip is too uncertain a direction), and
+# where the two views read one ground at their tips (`BESIDE_MAX_TIP_DIFFERENCE`). Measured on the
+# scenes it mended and on those it broke without the last two (see docs/plugins.md).
+BESIDE_MIN_COS = 0.7
+BESIDE_MIN_CONTRAST = 0.3
+BESIDE_MAX_TIP_DIFFERENCE = 0.1
+BESIDE_BAND_PX = (4, 9)  # the band round the component: from 4 to 9 px off it
+BESIDE_TIP_REACH_PX = 4  # the component is the one most of the mask's pixels this near the tip belong to
+BESIDE_MIN_PIXELS = 50
+
+
+def _disk(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def ground_beside(views: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]]) -> np.ndarray | None:
+    """The ground a thread runs over, as its first response shows it: in each view (``colour``
+    HxWx3 `unit_colour`, ``mask`` HxW bool the filter's mask, ``tip`` (x, y), ``valid`` HxW bool or
+    None) the mask's component at the tip, and the band `BESIDE_BAND_PX` round it (inside
+    ``valid``); the median colour (BGR in [0, 1]) of every view's band pooled, or None where a view
+    has no component at its tip or the bands hold fewer than `BESIDE_MIN_PIXELS` pixels."""
+    inner, outer = BESIDE_BAND_PX
+    reach = BESIDE_TIP_REACH_PX
+    pooled = []
+    for colour, mask, tip, valid in views:
+        if tip is None:
+            return None
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(np.asarray(mask, np.uint8), connectivity=8)
+        if count < 2:
+            return None
+        height, width = labels.shape
+        x, y = (int(round(float(c))) for c in np.asarray(tip, np.float64).reshape(2))
+        near = labels[max(0, y - reach):min(height, y + reach + 1), max(0, x - reach):min(width, x + reach + 1)]
+        near = near[near > 0]
+        if not near.size:
+            return None
+        label = int(np.bincount(near).argmax())
+        left, top, w, h = (int(v) for v in stats[label, :4])
+        x0, y0 = max(0, left - outer), max(0, top - outer)  # dilations reach `outer` px: a window that holds them
+        x1, y1 = min(width, left + w + outer), min(height, top + h + outer)
+        component = (labels[y0:y1, x0:x1] == label).astype(np.uint8)
+        band = (cv2.dilate(component, _disk(outer)) > 0) & (cv2.dilate(component, _disk(inner)) == 0)
+        if valid is not None:
+            band &= np.asarray(valid, bool)[y0:y1, x0:x1]
+        pooled.append(np.asarray(colour)[y0:y1, x0:x1][band])
+    pooled_all = np.concatenate(pooled, axis=0)
+    return None if len(pooled_all) < BESIDE_MIN_PIXELS else np.median(pooled_all, axis=0).astype(np.float64)
+
+
+def beside_is_another_ground(found: dict[str, TipColours], threads: dict[str, np.ndarray],
+                             grounds: dict[str, list[np.ndarray]], beside: np.ndarray | None) -> bool:
+    """Whether the ground beside the thread (`ground_beside`) should join each view's ``grounds``
+    (its tip's background, or both views' where `stereo_grounds` already shows the thread against
+    both): the gates of `BESIDE_MIN_COS` (through `distinct_grounds`, against every one of them),
+    `BESIDE_MIN_CONTRAST` and `BESIDE_MAX_TIP_DIFFERENCE`. ``found``: each view's `tip_colours`;
+    ``threads``: the thread colour each view is filtered with."""
+    if beside is None or set(found) != {"left", "right"}:
+        return False
+    if float(np.linalg.norm(found["left"].background - found["right"].background)) > BESIDE_MAX_TIP_DIFFERENCE:
+        return False
+    if any(float(np.linalg.norm(threads[v] - found[v].background)) < BESIDE_MIN_CONTRAST for v in found):
+        return False
+    return all(distinct_grounds(threads[v], [g, beside], min_cos=BESIDE_MIN_COS) for v in found for g in grounds[v])
+
+
 def both_grounds_gray(colour: np.ndarray, thread: np.ndarray, grounds: list[np.ndarray]) -> tuple[np.ndarray, str, float] | None:
     """A grey image in which the thread stands out of several grounds at once, and its
     polarity ("bright") and level: at each pixel the least of its projections onto each

@@ -209,6 +209,10 @@ class FilterParams(Params):
         False,
         description="with highlight_bridge: inside the highlights the response is at least a dark line's in luma (a thread that crosses the glare is darker than it, whatever its colour; in the contrast grey its contrast there can vanish)",
     )
+    thread_grounds: bool = Field(
+        False,
+        description="with stereo_colour: the ground the thread runs over (a band round the mask's component at each tip, both views pooled, `imageops.ground_beside`) joins the tips' backgrounds where it is another ground and the thread's reading is clear (`imageops.beside_is_another_ground`), and both views are filtered again against all of them (`imageops.both_grounds_gray`): a tip that lies on a patch of another ground (fat, a cavity) than the one the thread runs over",
+    )
     stereo_colour: bool = Field(
         True,
         description="with grey='contrast': the two views' thread colours at the tip are compared, and where their directions from the background disagree (one view read a shadow, a crease or a highlight) the reading that shows a line ending at the tip more clearly in both views is used in both (`stereo_thread_colour`); off: each view its own",
@@ -302,8 +306,10 @@ class Filter(Plugin):
         at the tip differently (`stereo_thread_colour`), the view whose reading lost is filtered
         again with the other's; with ``stereo_grounds`` 'both', where the two tips' backgrounds
         are different grounds (`distinct_grounds`), both views are filtered again with the chosen
-        colour against both grounds (`both_grounds_gray`)."""
-        from .imageops import distinct_grounds, stereo_thread_colour
+        colour against both grounds (`both_grounds_gray`); with ``thread_grounds``, where the
+        ground beside the thread's first response is another (`ground_beside`,
+        `beside_is_another_ground`), it joins them and both views are filtered again."""
+        from .imageops import beside_is_another_ground, distinct_grounds, ground_beside, stereo_thread_colour
 
         try:
             seen = self.__dict__.get("_seen", {})  # each view's image, tip and reading (`run`)
@@ -311,20 +317,28 @@ class Filter(Plugin):
                 return outputs
             found = {v: seen[v][4] for v in seen}
             thread = stereo_thread_colour(found, {v: seen[v][1] for v in seen})
-            if thread is None:
+            threads = {v: (found[v].thread if thread is None else thread) for v in ("left", "right")}
+            grounds = None  # each view's own background
+            if thread is not None and self.params.stereo_grounds == "both":  # type: ignore[attr-defined]
+                both = [found[v].background for v in ("left", "right")]
+                grounds = {v: both for v in ("left", "right")} if distinct_grounds(thread, both) else None
+            if self.params.thread_grounds:  # type: ignore[attr-defined]
+                own = grounds or {v: [found[v].background] for v in ("left", "right")}
+                beside = ground_beside([(seen[v][4].colour, outputs[v]["mask"], seen[v][1], seen[v][2]) for v in ("left", "right")])
+                if beside_is_another_ground(found, threads, own, beside):
+                    grounds = {v: [*own[v], beside] for v in ("left", "right")}
+                    ctx.log("thread_ground", np.asarray(beside, np.float32))
+            if thread is None and grounds is None:
                 return outputs
-            grounds = [found[v].background for v in ("left", "right")]
-            if self.params.stereo_grounds != "both" or not distinct_grounds(thread, grounds):  # type: ignore[attr-defined]
-                grounds = None
             out = dict(outputs)
             for view in ("left", "right"):
-                if grounds is None and np.array_equal(thread, found[view].thread):
+                if grounds is None and np.array_equal(threads[view], found[view].thread):
                     continue
                 image, tip, valid, box, colours = seen[view]
                 out[view] = self._filter(image, tip, valid, box, lambda name, value, v=view: ctx.log(name, value, view=v),
-                                         thread=thread, colours=colours, grounds=grounds)
-                if not np.array_equal(thread, found[view].thread):
-                    ctx.log("colour_from_other_view", np.asarray(thread, np.float32), view=view)
+                                         thread=threads[view], colours=colours, grounds=None if grounds is None else grounds[view])
+                if not np.array_equal(threads[view], found[view].thread):
+                    ctx.log("colour_from_other_view", np.asarray(threads[view], np.float32), view=view)
             return out
         finally:
             self._seen = {}

@@ -64,6 +64,14 @@ def _view(ctx_view):
     return StageContext(stage="enhance", view=ctx_view, rng=np.random.default_rng(0))
 
 
+def StageContextLog(logged: list):
+    """A stage context whose logs land in ``logged`` as (name, value)."""
+    from suturekit.framework.plugin import StageContext
+
+    return StageContext(stage="enhance", view=None, rng=np.random.default_rng(0),
+                        _logger=lambda name, value, view=None: logged.append((name, value)))
+
+
 def test_stereo_thread_colour_keeps_agreeing_views_and_picks_the_line_where_they_disagree():
     from suturekit.framework.imageops import TipColours, stereo_thread_colour, tip_colours, unit_colour
 
@@ -177,3 +185,87 @@ def test_distinct_grounds_needs_grounds_that_differ_and_a_thread_off_their_blend
     assert not distinct_grounds(violet, [pink, pink * 0.97])  # one ground, read twice
     pale = 0.6 * white + 0.4 * pink + np.array([0.0, 0.0, 0.02])  # a pale thread between glare and tissue
     assert not distinct_grounds(pale, [white, pink])
+
+
+# ---------------------------------------------- a tip on a patch of another ground than the thread's
+PALE, RED, GREY = (107, 117, 130), (40, 50, 150), (48, 54, 64)  # BGR, after 9400 0166-porcine-dim
+
+
+def _tip_on_patch(thread=GREY, patch=PALE, ground=RED):
+    """A thread along row 60 from x 20 to 180 over ``ground``, its tip (x 180) on a ``patch`` from
+    x 150 on: in the grey of the thread against the patch the ground reads close to the thread."""
+    img = np.zeros((120, 200, 3), np.uint8)
+    img[:] = ground
+    img[:, 150:] = patch
+    cv2.line(img, (20, 60), (180, 60), thread, 3, lineType=cv2.LINE_AA)
+    rng = np.random.default_rng(2)
+    return np.clip(img + rng.normal(0, 1.5, img.shape), 0, 255).astype(np.uint8), np.array([180.0, 60.0])
+
+
+def _on_ground(response):
+    return float(np.median(response[58:63, 40:130].max(axis=0)))
+
+
+def test_thread_grounds_show_the_thread_against_the_ground_it_runs_over():
+    img, tip = _tip_on_patch()
+    logged = []
+    ctx = StageContextLog(logged)
+    for thread_grounds in (False, True):
+        frangi = Frangi(Frangi.Params(polarity="auto", grey="contrast", thread_grounds=thread_grounds))
+        outputs = {v: frangi.run({"image": img, "tip": tip}, _view(v)) for v in ("left", "right")}
+        mended = frangi.reconcile({v: dict(o) for v, o in outputs.items()}, ctx)
+        if not thread_grounds:
+            assert all(mended[v]["response"] is outputs[v]["response"] for v in outputs)  # agreeing views: unchanged
+            before = _on_ground(outputs["left"]["response"])
+            continue
+        after = [_on_ground(mended[v]["response"]) for v in ("left", "right")]
+        assert min(after) > 2 * before and min(after) > 0.3, (before, after)
+        assert float(np.median(mended["left"]["response"][58:63, 155:175].max(axis=0))) > 0.3  # and still on the patch
+    (name, ground), = [(n, v) for n, v in logged if n == "thread_ground"]
+    assert np.allclose(ground, np.array(RED) / 255, atol=0.03)
+
+
+def test_thread_grounds_leave_a_thread_on_its_tips_ground_alone():
+    img, tip = _tip_on_patch(patch=RED)  # the thread runs over its tip's own ground
+    frangi = Frangi(Frangi.Params(polarity="auto", grey="contrast", thread_grounds=True))
+    outputs = {v: frangi.run({"image": img, "tip": tip}, _view(v)) for v in ("left", "right")}
+    mended = frangi.reconcile({v: dict(o) for v, o in outputs.items()}, _view(None))
+    assert all(mended[v]["response"] is outputs[v]["response"] for v in outputs)
+
+
+def test_ground_beside_reads_the_band_round_the_component_at_the_tip():
+    from suturekit.framework.imageops import ground_beside, unit_colour
+
+    img, tip = _tip_on_patch()
+    colour = unit_colour(img)
+    mask = np.zeros(img.shape[:2], bool)
+    mask[59:62, 20:181] = True  # the thread's mask: most of it over the red ground
+    mask[10:14, 30:60] = True  # a clutter stroke on the patch's colour elsewhere: another component
+    beside = ground_beside([(colour, mask, tip, None), (colour, mask, tip, None)])
+    assert np.allclose(beside, np.array(RED) / 255, atol=0.02)
+    assert ground_beside([(colour, np.zeros_like(mask), tip, None)]) is None  # no component at the tip
+    valid = np.zeros_like(mask)
+    assert ground_beside([(colour, mask, tip, valid)]) is None  # no band pixel inside the picture
+
+
+def test_beside_is_another_ground_gates():
+    from suturekit.framework.imageops import TipColours, beside_is_another_ground
+
+    pale, red, grey = (np.array(c, np.float64) / 255 for c in (PALE, RED, GREY))
+    colour = np.zeros((2, 2, 3), np.float32)
+
+    def found(thread, left_ground, right_ground=None):
+        right_ground = left_ground if right_ground is None else right_ground
+        return {"left": TipColours(colour, thread, left_ground), "right": TipColours(colour, thread, right_ground)}
+
+    def applies(f, beside):
+        threads = {v: f[v].thread for v in f}
+        return beside_is_another_ground(f, threads, {v: [f[v].background] for v in f}, beside)
+
+    assert applies(found(grey, pale), red)
+    assert not applies(found(grey, pale), None)
+    assert not applies(found(grey, pale), pale * 0.98)  # the tip's own ground, read again
+    faint = pale - 0.25 * (pale - grey)  # too near its tip's ground for a sure direction
+    assert np.linalg.norm(faint - pale) < 0.3 and not applies(found(faint, pale), red)
+    assert not applies(found(grey, pale, pale + 0.12), red)  # the views read different grounds at their tips
+    assert applies(found(grey, pale, pale + 0.05), red)
