@@ -347,38 +347,74 @@ def _disk(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
+def component_at(mask: np.ndarray, point, reach: int = BESIDE_TIP_REACH_PX) -> tuple[np.ndarray, int, int] | None:
+    """The 8-connected component of ``mask`` (HxW bool) that most of its pixels within ``reach``
+    px of ``point`` (x, y) belong to (between equal counts, the one whose first pixel comes first
+    in raster order), as (its pixels in its bounding box, bool; the box's x0, y0); None where no
+    mask pixel lies that near. Flood fills from those pixels find it: the cost grows with the
+    component, not with the image (labelling a 1920x1080 mask took 11 ms)."""
+    image = np.ascontiguousarray(mask, dtype=np.uint8)
+    height, width = image.shape
+    x, y = (int(round(float(c))) for c in np.asarray(point, np.float64).reshape(2))
+    wx0, wy0 = max(0, x - reach), max(0, y - reach)
+    ys, xs = np.nonzero(image[wy0:min(height, y + reach + 1), wx0:min(width, x + reach + 1)])
+    if not len(ys):
+        return None
+    filled = np.zeros((height + 2, width + 2), np.uint8)  # the flood fills' marks, one value per component
+    found = []
+    for py, px in zip(ys + wy0, xs + wx0):  # raster order
+        if filled[py + 1, px + 1]:
+            continue
+        mark = len(found) + 1  # at most (2 reach + 1)² < 256 components
+        _, _, _, rect = cv2.floodFill(image, filled, (int(px), int(py)), 0, 0, 0, flags=8 | cv2.FLOODFILL_MASK_ONLY | (mark << 8))
+        found.append((mark, rect))
+    near = filled[ys + wy0 + 1, xs + wx0 + 1]
+    counts = [int(np.count_nonzero(near == mark)) for mark, _ in found]
+
+    def first_pixel(rect: tuple[int, int, int, int], mark: int) -> tuple[int, int]:
+        rx, ry, rw, _ = rect
+        return ry, rx + int(np.argmax(filled[ry + 1, rx + 1 : rx + rw + 1] == mark))
+
+    best = max(range(len(found)), key=lambda i: (counts[i], tuple(-v for v in first_pixel(found[i][1], found[i][0]))))
+    mark, (rx, ry, rw, rh) = found[best]
+    return filled[ry + 1 : ry + rh + 1, rx + 1 : rx + rw + 1] == mark, rx, ry
+
+
 def ground_beside(views: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]]) -> np.ndarray | None:
     """The ground a thread runs over, as its first response shows it: in each view (``colour``
     HxWx3 `unit_colour`, ``mask`` HxW bool the filter's mask, ``tip`` (x, y), ``valid`` HxW bool or
-    None) the mask's component at the tip, and the band `BESIDE_BAND_PX` round it (inside
-    ``valid``); the median colour (BGR in [0, 1]) of every view's band pooled, or None where a view
-    has no component at its tip or the bands hold fewer than `BESIDE_MIN_PIXELS` pixels."""
+    None) the mask's component at the tip (`component_at`), and the band `BESIDE_BAND_PX` round it
+    (inside ``valid``); the median colour (BGR in [0, 1]) of every view's band pooled, or None where
+    a view has no component at its tip or the bands hold fewer than `BESIDE_MIN_PIXELS` pixels."""
     inner, outer = BESIDE_BAND_PX
-    reach = BESIDE_TIP_REACH_PX
     pooled = []
     for colour, mask, tip, valid in views:
-        if tip is None:
+        found = None if tip is None else component_at(mask, tip)
+        if found is None:
             return None
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(np.asarray(mask, np.uint8), connectivity=8)
-        if count < 2:
-            return None
-        height, width = labels.shape
-        x, y = (int(round(float(c))) for c in np.asarray(tip, np.float64).reshape(2))
-        near = labels[max(0, y - reach):min(height, y + reach + 1), max(0, x - reach):min(width, x + reach + 1)]
-        near = near[near > 0]
-        if not near.size:
-            return None
-        label = int(np.bincount(near).argmax())
-        left, top, w, h = (int(v) for v in stats[label, :4])
+        pixels, left, top = found
+        height, width = np.shape(mask)[:2]
         x0, y0 = max(0, left - outer), max(0, top - outer)  # dilations reach `outer` px: a window that holds them
-        x1, y1 = min(width, left + w + outer), min(height, top + h + outer)
-        component = (labels[y0:y1, x0:x1] == label).astype(np.uint8)
+        x1, y1 = min(width, left + pixels.shape[1] + outer), min(height, top + pixels.shape[0] + outer)
+        component = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        component[top - y0 : top - y0 + pixels.shape[0], left - x0 : left - x0 + pixels.shape[1]] = pixels
         band = (cv2.dilate(component, _disk(outer)) > 0) & (cv2.dilate(component, _disk(inner)) == 0)
         if valid is not None:
             band &= np.asarray(valid, bool)[y0:y1, x0:x1]
         pooled.append(np.asarray(colour)[y0:y1, x0:x1][band])
     pooled_all = np.concatenate(pooled, axis=0)
     return None if len(pooled_all) < BESIDE_MIN_PIXELS else np.median(pooled_all, axis=0).astype(np.float64)
+
+
+def tips_read_clearly(found: dict[str, TipColours], threads: dict[str, np.ndarray]) -> bool:
+    """The gates of `beside_is_another_ground` that need no ground beside: the two views read one
+    ground at their tips (`BESIDE_MAX_TIP_DIFFERENCE`) and the thread stands clearly off it in both
+    (`BESIDE_MIN_CONTRAST`)."""
+    if set(found) != {"left", "right"}:
+        return False
+    if float(np.linalg.norm(found["left"].background - found["right"].background)) > BESIDE_MAX_TIP_DIFFERENCE:
+        return False
+    return all(float(np.linalg.norm(threads[v] - found[v].background)) >= BESIDE_MIN_CONTRAST for v in found)
 
 
 def beside_is_another_ground(found: dict[str, TipColours], threads: dict[str, np.ndarray],
@@ -388,11 +424,7 @@ def beside_is_another_ground(found: dict[str, TipColours], threads: dict[str, np
     both): the gates of `BESIDE_MIN_COS` (through `distinct_grounds`, against every one of them),
     `BESIDE_MIN_CONTRAST` and `BESIDE_MAX_TIP_DIFFERENCE`. ``found``: each view's `tip_colours`;
     ``threads``: the thread colour each view is filtered with."""
-    if beside is None or set(found) != {"left", "right"}:
-        return False
-    if float(np.linalg.norm(found["left"].background - found["right"].background)) > BESIDE_MAX_TIP_DIFFERENCE:
-        return False
-    if any(float(np.linalg.norm(threads[v] - found[v].background)) < BESIDE_MIN_CONTRAST for v in found):
+    if beside is None or not tips_read_clearly(found, threads):
         return False
     return all(distinct_grounds(threads[v], [g, beside], min_cos=BESIDE_MIN_COS) for v in found for g in grounds[v])
 

@@ -309,7 +309,7 @@ class Filter(Plugin):
         colour against both grounds (`both_grounds_gray`); with ``thread_grounds``, where the
         ground beside the thread's first response is another (`ground_beside`,
         `beside_is_another_ground`), it joins them and both views are filtered again."""
-        from .imageops import beside_is_another_ground, distinct_grounds, ground_beside, stereo_thread_colour
+        from .imageops import beside_is_another_ground, distinct_grounds, ground_beside, stereo_thread_colour, tips_read_clearly
 
         try:
             seen = self.__dict__.get("_seen", {})  # each view's image, tip and reading (`run`)
@@ -324,7 +324,9 @@ class Filter(Plugin):
                 grounds = {v: both for v in ("left", "right")} if distinct_grounds(thread, both) else None
             if self.params.thread_grounds:  # type: ignore[attr-defined]
                 own = grounds or {v: [found[v].background] for v in ("left", "right")}
-                beside = ground_beside([(seen[v][4].colour, outputs[v]["mask"], seen[v][1], seen[v][2]) for v in ("left", "right")])
+                beside = None
+                if tips_read_clearly(found, threads):  # the cheap gates first
+                    beside = ground_beside([(seen[v][4].colour, outputs[v]["mask"], seen[v][1], seen[v][2]) for v in ("left", "right")])
                 if beside_is_another_ground(found, threads, own, beside):
                     grounds = {v: [*own[v], beside] for v in ("left", "right")}
                     ctx.log("thread_ground", np.asarray(beside, np.float32))

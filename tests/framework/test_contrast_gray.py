@@ -269,3 +269,30 @@ def test_beside_is_another_ground_gates():
     assert np.linalg.norm(faint - pale) < 0.3 and not applies(found(faint, pale), red)
     assert not applies(found(grey, pale, pale + 0.12), red)  # the views read different grounds at their tips
     assert applies(found(grey, pale, pale + 0.05), red)
+
+
+def test_component_at_is_the_labelled_component_most_pixels_near_the_point_belong_to():
+    from suturekit.framework.imageops import component_at
+
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(300):
+        mask = rng.random((40, 50)) < rng.uniform(0.2, 0.6)
+        point = rng.uniform(0, 1, 2) * [49, 39]
+        x, y = (int(round(float(c))) for c in point)
+        count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        near = labels[max(0, y - 4):y + 5, max(0, x - 4):x + 5]
+        near = near[near > 0]
+        found = component_at(mask, point)
+        if not near.size:
+            assert found is None
+            continue
+        counts = np.bincount(near)
+        if np.count_nonzero(counts == counts.max()) > 1:
+            continue  # a tie: which one wins is the first pixel's order, not a labelling's
+        pixels, left, top = found
+        ys, xs = np.nonzero(labels == counts.argmax())
+        assert (left, top) == (xs.min(), ys.min())
+        assert np.array_equal(pixels, labels[top:ys.max() + 1, left:xs.max() + 1] == counts.argmax())
+        compared += 1
+    assert compared > 200
