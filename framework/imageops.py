@@ -349,8 +349,8 @@ def _disk(radius: int) -> np.ndarray:
 
 def component_at(mask: np.ndarray, point, reach: int = BESIDE_TIP_REACH_PX) -> tuple[np.ndarray, int, int] | None:
     """The 8-connected component of ``mask`` (HxW bool) that most of its pixels within ``reach``
-    px of ``point`` (x, y) belong to (between equal counts, the one whose first pixel comes first
-    in raster order), as (its pixels in its bounding box, bool; the box's x0, y0); None where no
+    px of ``point`` (x, y) belong to (between equal counts, the one whose pixel comes first in the
+    window's raster order), as (its pixels in its bounding box, bool; the box's x0, y0); None where no
     mask pixel lies that near. Flood fills from those pixels find it: the cost grows with the
     component, not with the image (labelling a 1920x1080 mask took 11 ms)."""
     image = np.ascontiguousarray(mask, dtype=np.uint8)
@@ -370,13 +370,7 @@ def component_at(mask: np.ndarray, point, reach: int = BESIDE_TIP_REACH_PX) -> t
         found.append((mark, rect))
     near = filled[ys + wy0 + 1, xs + wx0 + 1]
     counts = [int(np.count_nonzero(near == mark)) for mark, _ in found]
-
-    def first_pixel(rect: tuple[int, int, int, int], mark: int) -> tuple[int, int]:
-        rx, ry, rw, _ = rect
-        return ry, rx + int(np.argmax(filled[ry + 1, rx + 1 : rx + rw + 1] == mark))
-
-    best = max(range(len(found)), key=lambda i: (counts[i], tuple(-v for v in first_pixel(found[i][1], found[i][0]))))
-    mark, (rx, ry, rw, rh) = found[best]
+    mark, (rx, ry, rw, rh) = found[int(np.argmax(counts))]  # a tie: the one met first
     return filled[ry + 1 : ry + rh + 1, rx + 1 : rx + rw + 1] == mark, rx, ry
 
 
