@@ -343,16 +343,30 @@ BESIDE_TIP_REACH_PX = 4  # the component is the one most of the mask's pixels th
 BESIDE_MIN_PIXELS = 50
 
 
-def _disk(radius: int) -> np.ndarray:
+def disk(radius: int) -> np.ndarray:
+    """A disc of ``radius`` px as a morphology kernel ((2r+1)x(2r+1) uint8 ellipse)."""
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def fill_component(image: np.ndarray, seed: tuple[int, int], filled: np.ndarray | None = None,
+                   mark: int = 1) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The 8-connected component of ``image``'s pixels (uint8, C-contiguous; a binary mask) that
+    holds ``seed`` (x, y), written as ``mark`` into ``filled`` ((H+2)x(W+2) uint8, a flood fill's
+    mask: 0 where free, any other value a barrier; a new one of zeros if None): (``filled``, the
+    component's bounding box (x, y, w, h)). A flood fill visits the component only: labelling
+    every component of a 1920x1080 mask took 11 ms."""
+    if filled is None:
+        filled = np.zeros((image.shape[0] + 2, image.shape[1] + 2), np.uint8)
+    _, _, _, rect = cv2.floodFill(image, filled, (int(seed[0]), int(seed[1])), 0, 0, 0,
+                                  flags=8 | cv2.FLOODFILL_MASK_ONLY | (int(mark) << 8))
+    return filled, tuple(int(v) for v in rect)  # type: ignore[return-value]
 
 
 def component_at(mask: np.ndarray, point, reach: int = BESIDE_TIP_REACH_PX) -> tuple[np.ndarray, int, int] | None:
     """The 8-connected component of ``mask`` (HxW bool) that most of its pixels within ``reach``
     px of ``point`` (x, y) belong to (between equal counts, the one whose pixel comes first in the
     window's raster order), as (its pixels in its bounding box, bool; the box's x0, y0); None where no
-    mask pixel lies that near. Flood fills from those pixels find it: the cost grows with the
-    component, not with the image (labelling a 1920x1080 mask took 11 ms)."""
+    mask pixel lies that near. Flood fills from those pixels find it (`fill_component`)."""
     image = np.ascontiguousarray(mask, dtype=np.uint8)
     height, width = image.shape
     x, y = (int(round(float(c))) for c in np.asarray(point, np.float64).reshape(2))
@@ -366,8 +380,7 @@ def component_at(mask: np.ndarray, point, reach: int = BESIDE_TIP_REACH_PX) -> t
         if filled[py + 1, px + 1]:
             continue
         mark = len(found) + 1  # at most (2 reach + 1)² < 256 components
-        _, _, _, rect = cv2.floodFill(image, filled, (int(px), int(py)), 0, 0, 0, flags=8 | cv2.FLOODFILL_MASK_ONLY | (mark << 8))
-        found.append((mark, rect))
+        found.append((mark, fill_component(image, (px, py), filled, mark)[1]))
     near = filled[ys + wy0 + 1, xs + wx0 + 1]
     counts = [int(np.count_nonzero(near == mark)) for mark, _ in found]
     mark, (rx, ry, rw, rh) = found[int(np.argmax(counts))]  # a tie: the one met first
@@ -392,7 +405,7 @@ def ground_beside(views: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, n
         x1, y1 = min(width, left + pixels.shape[1] + outer), min(height, top + pixels.shape[0] + outer)
         component = np.zeros((y1 - y0, x1 - x0), np.uint8)
         component[top - y0 : top - y0 + pixels.shape[0], left - x0 : left - x0 + pixels.shape[1]] = pixels
-        band = (cv2.dilate(component, _disk(outer)) > 0) & (cv2.dilate(component, _disk(inner)) == 0)
+        band = (cv2.dilate(component, disk(outer)) > 0) & (cv2.dilate(component, disk(inner)) == 0)
         if valid is not None:
             band &= np.asarray(valid, bool)[y0:y1, x0:x1]
         pooled.append(np.asarray(colour)[y0:y1, x0:x1][band])

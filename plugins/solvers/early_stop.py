@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from suturekit.framework.imageops import disk, fill_component
 
 
 def source_component(
@@ -44,17 +45,11 @@ def source_component(
     x1, y1 = min(bx + bw + grow, width), min(by + bh + grow, height)
     window = region[y0:y1, x0:x1]
     if dilation_px > 0:
-        disc = cv2.getStructuringElement(
-            cv2.MORPH_ELLIPSE, (2 * dilation_px + 1, 2 * dilation_px + 1)
-        )
-        window = cv2.dilate(window, disc)
+        window = cv2.dilate(window, disk(dilation_px))
     seed = _nearest_on(window, np.asarray(source, dtype=np.float64).reshape(2) - (x0, y0), snap_radius_px)
     if seed is None:
         return None
-    # a flood fill from the seed visits only its component (labelling all of them costs more)
-    filled = np.zeros((window.shape[0] + 2, window.shape[1] + 2), np.uint8)
-    flags = 8 | cv2.FLOODFILL_MASK_ONLY | (1 << 8)  # 8-connected, write 1 into `filled` only
-    cv2.floodFill(np.ascontiguousarray(window), filled, seed, 1, 0, 0, flags)
+    filled, _ = fill_component(np.ascontiguousarray(window), seed)  # visits only its component
     component = np.zeros(region.shape, dtype=bool)
     component[y0:y1, x0:x1] = filled[1:-1, 1:-1].view(bool)
     return component

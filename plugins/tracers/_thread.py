@@ -9,10 +9,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from suturekit.framework.errors import ReconstructionError
-
-
-def _disk(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+from suturekit.framework.imageops import disk, fill_component
 
 
 @dataclass(frozen=True)
@@ -57,9 +54,9 @@ def thread_component(
         )
     anchor = (int(wx[nearest] + x0), int(wy[nearest] + y0))
     as_u8 = mask.astype(np.uint8)
-    bridged = cv2.dilate(as_u8, _disk(bridge_px)) if bridge_px > 0 else as_u8
-    _, labels = cv2.connectedComponents(bridged, connectivity=8, ltype=cv2.CV_32S)
-    region = labels == labels[anchor[1], anchor[0]]
+    bridged = cv2.dilate(as_u8, disk(bridge_px)) if bridge_px > 0 else as_u8
+    filled, _ = fill_component(np.ascontiguousarray(bridged), anchor)  # the anchor is on the mask, so on `bridged`
+    region = np.ascontiguousarray(filled[1:-1, 1:-1].view(bool))
     return ThreadComponent(pixels=region & mask, region=region, anchor=anchor)
 
 
@@ -102,7 +99,7 @@ def off_thread_fraction(path: np.ndarray, mask: np.ndarray, margin: int = 2) -> 
     x1, y1 = min(int(path[:, 0].max()) + margin + 1, w), min(int(path[:, 1].max()) + margin + 1, h)
     crop = np.asarray(mask[y0:y1, x0:x1], dtype=np.uint8)
     if margin > 0:
-        crop = cv2.dilate(crop, _disk(margin))
+        crop = cv2.dilate(crop, disk(margin))
     return float(1.0 - crop[path[:, 1] - y0, path[:, 0] - x0].astype(bool).mean())
 
 
