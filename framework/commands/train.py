@@ -51,6 +51,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="with --line-ends: their share of the non-tip patches against other ends (--negative-weight), proposals 2, random points 1 (default: 1)")
     p.add_argument("--max-line-ends", type=int, default=12, metavar="N",
                    help="with --line-ends: at most N line ends per image, drawn at random (default: 12; 0: all)")
+    p.add_argument("--thread-points", action="store_true",
+                   help="with --refiner: the points along both ends of each view's longest line (what the detector's thread_points propose) are learnt from too")
+    p.add_argument("--thread-point-weight", type=float, default=1.0, metavar="W",
+                   help="with --thread-points: their share of the non-tip patches against other ends (--negative-weight), proposals 2, random points 1 (default: 1)")
     p.set_defaults(func=main)
 
 
@@ -81,9 +85,11 @@ def main(args: argparse.Namespace) -> int:
 
     if args.line_ends and not args.refiner:
         raise UsageError("--line-ends goes with --refiner (the LSTM learns from the labelled boxes only)")
+    if args.thread_points and not args.refiner:
+        raise UsageError("--thread-points goes with --refiner (the LSTM learns from the labelled boxes only)")
     if args.negative_weight is not None and not args.refiner:
         raise UsageError("--negative-weight goes with --refiner (the LSTM learns from the labelled boxes only)")
-    for name in ("--line-end-weight", "--negative-weight"):
+    for name in ("--line-end-weight", "--negative-weight", "--thread-point-weight"):
         value = getattr(args, name[2:].replace("-", "_"))
         if value is not None and not (value >= 0 and math.isfinite(value)):
             raise UsageError(f"{name} must be a finite number >= 0 (got {value})")
@@ -116,7 +122,8 @@ def _train_refiner(args: argparse.Namespace, out: Path) -> int:
                            line_ends=args.line_ends, line_end_weight=args.line_end_weight,
                            other_weights=RefinerConfig.other_weights if args.negative_weight is None
                            else (args.negative_weight, *RefinerConfig.other_weights[1:]),
-                           max_line_ends=args.max_line_ends or None)
+                           max_line_ends=args.max_line_ends or None, thread_points=args.thread_points,
+                           thread_point_weight=args.thread_point_weight)
     if args.lr is not None:
         config.lr = args.lr
     train_refiner_from_folder(args.data, out, args.proposals, config, val_dir=args.val, threads=args.threads, progress=not args.no_progress)

@@ -4,8 +4,9 @@ the loop and the ONNX export. Needs the ``[train]`` extra (torch, onnx).
 The refiner learns from the image around points of these kinds, each image's:
 the tips, its hard negatives (a scene's other end of the thread, where it enters the tissue),
 the candidates a trained LSTM model proposes there (mostly near the tip or the other end, many
-on clutter), a few random points and, when asked (``line_ends``), the ends of the image's longest
-lines that the detector's line-end fallback proposes. Around each a ``CONTEXT_PX`` square context is kept once
+on clutter), a few random points and, when asked, the ends of the image's longest lines that the
+detector's line-end fallback proposes (``line_ends``) and the points along the ends of its longest
+line that its ``thread_points`` propose (``thread_points``). Around each a ``CONTEXT_PX`` square context is kept once
 (for a two-scale refiner also one in the image shrunk by ``context_scale``); every epoch cuts a
 ``PATCH_PX`` patch from it (from both, with the same turn, mirror and scale about the same
 point) shifted, rotated by quarter turns, mirrored, scaled and re-toned at random. A patch's target is the tip's offset from its centre: the tip
@@ -34,11 +35,11 @@ from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
 from .refiner import CONTEXT_SCALE, PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches, shrink, to_shrunk_pixels
-from .ridge_ends import ridge_end_points
+from .ridge_ends import ridge_end_points, thread_path_points
 from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
-KINDS = ("tip", "negative", "proposal", "random", "line_end")
+KINDS = ("tip", "negative", "proposal", "random", "line_end", "thread_point")
 NO_TIP = 1e4  # offset stored when an image has no tip
 
 
@@ -87,12 +88,14 @@ def nearest_offsets(points: np.ndarray, tips: np.ndarray) -> np.ndarray:
 def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.ndarray], np.ndarray] | None,
                     channels: int = 3, randoms: int = 2, seed: int = 0, progress: bool = False, scales: int = 1,
                     context_scale: float = CONTEXT_SCALE, line_ends: bool = False,
-                    max_line_ends: int | None = None) -> RefinerSamples:
+                    max_line_ends: int | None = None, thread_points: bool = False) -> RefinerSamples:
     """Contexts around every image's tips, hard negatives, proposals (``propose(image)`` → (N, 3)
     candidates in the image's pixels, or None), ``randoms`` random points and with ``line_ends``
     the ends of the image's longest lines (`ridge_end_points`, as the detector's line-end fallback
     proposes them; a kind of their own, ``KINDS``; at most ``max_line_ends`` per image, drawn at
-    random, seeded) (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
+    random, seeded), with ``thread_points`` the points along both ends of its longest line
+    (`thread_path_points`, as the detector's ``thread_points`` propose them; a kind of their own)
+    (``scales`` = 2: also in the image `shrink`ed by ``context_scale``).
     Scene views with a calibration are used rectified and cut as the detector sees them."""
     contexts, offsets, kinds, groups, image_index, stat_pixels, shrunk_contexts = [], [], [], [], [], [], []
     for index, (raw, tips, negatives) in enumerate(loaded_views(labelled, progress, "patches")):
@@ -105,8 +108,9 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
             # a draw of its own, so the random points stay those drawn without line ends
             picked = np.random.default_rng([seed, index, 4]).choice(len(ends), size=max_line_ends, replace=False)
             ends = ends[np.sort(picked)]
+        path_points = thread_path_points(to_gray(image)) if thread_points else np.zeros((0, 2))
         groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2))),
-                            (4, ends)]
+                            (4, ends), (5, path_points)]
         shrunk = shrink(image, context_scale) if scales == 2 else None
         stat_pixels.append(stat_sample(image, rng))
         for kind, points in groups_of_points:
@@ -157,6 +161,8 @@ class RefinerConfig:
     context_scale: float = CONTEXT_SCALE
     line_ends: bool = False  # the ends of each view's longest lines (`ridge_end_points`) learnt from too, a kind of their own
     max_line_ends: int | None = 12  # with line_ends: at most this many per image, drawn at random (~49 per view; each a stored context)
+    thread_points: bool = False  # the points along both ends of each view's longest line (`thread_path_points`) learnt from too, a kind of their own
+    thread_point_weight: float = 1.0  # with thread_points: their share of the other patches
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -164,10 +170,11 @@ class RefinerConfig:
 
 def other_patch_p(kinds: np.ndarray, config: RefinerConfig) -> np.ndarray | None:
     """The probability of drawing each of the non-tip samples of ``kinds``: each kind's share
-    of the other patches as its weight asks (``other_weights``, ``line_end_weight``) whatever its
+    of the other patches as its weight asks (``other_weights``, ``line_end_weight``,
+    ``thread_point_weight``) whatever its
     count, among the kinds present; None when no kind present has a weight."""
     kinds = np.asarray(kinds)
-    kind_weight = np.array([0.0, *config.other_weights, config.line_end_weight])[kinds]
+    kind_weight = np.array([0.0, *config.other_weights, config.line_end_weight, config.thread_point_weight])[kinds]
     counts = np.bincount(kinds, minlength=len(KINDS))[kinds]
     p = kind_weight / np.maximum(counts, 1)
     return p / p.sum() if p.sum() > 0 else None
@@ -357,7 +364,7 @@ def train_refiner_from_folder(
     t0 = time.perf_counter()
     samples = collect_samples(labelled, proposer.detect, config.channels, seed=config.seed, progress=progress, scales=config.scales,
                               context_scale=config.context_scale, line_ends=config.line_ends,
-                              max_line_ends=config.max_line_ends)
+                              max_line_ends=config.max_line_ends, thread_points=config.thread_points)
     counts = {kind: int(np.sum(samples.kinds == k)) for k, kind in enumerate(KINDS)}
     log(f"{len(samples)} patches from {len(labelled)} images of {data_dir} {counts} in {time.perf_counter() - t0:.0f} s")
 
@@ -369,14 +376,17 @@ def train_refiner_from_folder(
     net = train_refiner(samples, config, progress=progress, on_epoch=on_epoch)
     seconds = time.perf_counter() - t0
     metadata: dict[str, Any] = {"seed": config.seed, "epochs": config.epochs, "images": len(labelled), "train_seconds": f"{seconds:.0f}",
-                                "proposals_from": str(proposer.model_path.name) + (" + line ends" if config.line_ends else "")}
+                                "proposals_from": str(proposer.model_path.name) + (" + line ends" if config.line_ends else "")
+                                + (" + thread points" if config.thread_points else ""),
+                                "thread_points": "true" if config.thread_points else "false"}
     export_refiner(net, out, metadata, scales=config.scales, context_scale=config.context_scale)
     result: dict[str, Any] = {"out": str(out), "seconds": seconds, "patches": len(samples), "config": config.to_dict()}
     if val_dir is not None:
         from suturekit.framework.detection import evaluate_detector
 
         detector = LSTMDetector(LSTMDetector.Params(model=None if lstm_model is None else str(lstm_model), refiner_model=str(out),
-                                                    threshold=0.01, max_candidates=8, threads=threads))
+                                                    threshold=0.01, max_candidates=8, threads=threads,
+                                                    thread_points=config.thread_points))
         rows = evaluate_detector(val_dir, detector)["rows"]
         threshold, f1 = choose_refiner_threshold(rows)
         set_threshold(out, threshold)

@@ -83,3 +83,106 @@ def ridge_end_points(
     points = np.concatenate([np.column_stack([xs, ys])[owner == label] for label in longest] or [np.zeros((0, 2))])
     # half-resolution pixel centres back to the image's (cv2.resize's mapping)
     return (points.astype(np.float64) + 0.5) * SHRINK - 0.5
+
+
+def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 100) -> np.ndarray | None:
+    """The thinned line map of ``gray`` (float32 HxW) at half resolution (bool), or None where
+    the image has no lines (see the module's doc)."""
+    gray = np.asarray(gray, np.float32)
+    h, w = gray.shape
+    if h < 4 * SHRINK or w < 4 * SHRINK:
+        return None
+    small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
+    strength = line_strength(small)
+    top = float(np.percentile(strength, 99.5))
+    if top <= MIN_STRENGTH:
+        return None
+    return skeletonize(fill_holes(strength > level * top, max_hole_px))
+
+
+def longest_path(skeleton: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """The longest shortest path (the diameter, found by two Dijkstra sweeps; exact on a tree)
+    through the skeleton pixels (``ys``, ``xs``) of one 8-connected component: (M, 2) (x, y)
+    from one end to the other."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    index = np.full(skeleton.shape, -1, np.int64)
+    index[ys, xs] = np.arange(len(ys))
+    rows, cols, lengths = [], [], []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        y2, x2 = ys + dy, xs + dx
+        inside = (y2 < skeleton.shape[0]) & (x2 >= 0) & (x2 < skeleton.shape[1])
+        other = np.full(len(ys), -1, np.int64)
+        other[inside] = index[y2[inside], x2[inside]]
+        linked = other >= 0
+        rows.append(np.flatnonzero(linked))
+        cols.append(other[linked])
+        lengths.append(np.full(int(linked.sum()), np.hypot(dy, dx)))
+    graph = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(len(ys), len(ys))).tocsr()
+    first = dijkstra(graph, directed=False, indices=0)
+    start = int(np.argmax(np.where(np.isfinite(first), first, -1)))
+    far, previous = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+    node = int(np.argmax(np.where(np.isfinite(far), far, -1)))
+    path = [node]
+    while node != start:
+        node = int(previous[node])
+        path.append(node)
+    return np.column_stack([xs[path], ys[path]])
+
+
+def thread_path_points(gray: np.ndarray, *, step_px: float = 16.0, reach_px: float = 32.0, step_reach_px: float = 320.0,
+                       components: int = 2) -> np.ndarray:
+    """(N, 2) float64 (x, y) in ``gray``'s pixels: points along both ends of the longest line's
+    path (of the ``components`` largest skeleton components, the one whose diameter
+    `longest_path` is longest): every ``step_px`` over the last ``reach_px``, and where the
+    line's grey changes most within ``step_reach_px`` of each end. The thread is the image's
+    longest curvilinear structure; where a clutter stroke touches its free end the path runs on
+    along the stroke past the tip, and the tip is where the grey steps from the thread's to the
+    stroke's."""
+    gray = np.asarray(gray, np.float32)
+    skeleton = line_skeleton(gray)
+    if skeleton is None:
+        return np.zeros((0, 2))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return np.zeros((0, 2))
+    best = None
+    for label in np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")[:components] + 1:
+        ys, xs = np.nonzero(labels == label)
+        path = longest_path(skeleton, ys, xs)
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0
+        if best is None or length > best[0]:
+            best = (length, path)
+    path = best[1]
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]) * SHRINK
+    total = along[-1]
+    h, w = gray.shape
+    small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
+    darkest = cv2.erode(small, np.ones((3, 3), np.uint8))
+    brightest = cv2.dilate(small, np.ones((3, 3), np.uint8))
+    # the line's grey: its far side from the ground (a dark or a bright line)
+    level = np.median(small)
+    profile = np.where(level - darkest[path[:, 1], path[:, 0]] > brightest[path[:, 1], path[:, 0]] - level,
+                       darkest[path[:, 1], path[:, 0]], brightest[path[:, 1], path[:, 0]])
+    picks = []
+    for s in np.arange(0.0, min(reach_px, total / 2) + 1e-9, step_px):
+        for at in (s, total - s):
+            picks.append(int(np.argmin(np.abs(along - at))))
+    # the step of the line's grey at each path pixel: the mean over the window before it against
+    # the mean over the window after it (``window`` px at full resolution each side)
+    window = 12.0
+    sums = np.concatenate([[0.0], np.cumsum(profile, dtype=np.float64)])
+    at = np.arange(len(path))
+    lo = np.searchsorted(along, along - window, side="left")
+    hi = np.searchsorted(along, along + window, side="right")
+    before, after = at - lo, hi - at - 1
+    ok = (before > 0) & (after > 0)
+    steps = np.zeros(len(path))
+    steps[ok] = np.abs((sums[at[ok]] - sums[lo[ok]]) / before[ok] - (sums[hi[ok]] - sums[at[ok] + 1]) / after[ok])
+    for dist in (along, total - along):
+        near = np.flatnonzero(ok & (dist > window) & (dist <= min(step_reach_px, total / 2)))
+        if len(near) and steps[near].max() > 0:
+            picks.append(int(near[np.argmax(steps[near])]))
+    points = path[np.unique(picks)].astype(np.float64)
+    return (points + 0.5) * SHRINK - 0.5

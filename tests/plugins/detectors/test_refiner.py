@@ -150,6 +150,20 @@ def test_set_threshold_is_read_by_the_detector(trained, tmp_path):
     assert LSTMDetector(LSTMDetector.Params(refiner_model=str(copy), threshold=0.7)).threshold == pytest.approx(0.7)
 
 
+def test_a_refiner_trained_with_thread_points_turns_them_on(trained, tmp_path):
+    """The detector shows the points along the longest line to a refiner whose metadata says it
+    learnt from them (an exported one with ``thread_points``), not to others, unless told."""
+    from suturekit.plugins.detectors.lstm import LSTMDetector
+
+    net, path, _, _ = trained
+    with_points = rt.export_refiner(net, tmp_path / "tp.onnx", {"seed": 0, "thread_points": "true"})
+    assert TipRefiner(with_points).metadata["thread_points"] == "true"
+    assert LSTMDetector(LSTMDetector.Params(refiner_model=str(with_points))).thread_points
+    assert not LSTMDetector(LSTMDetector.Params(refiner_model=str(with_points), thread_points=False)).thread_points
+    assert not LSTMDetector(LSTMDetector.Params(refiner_model=str(path))).thread_points
+    assert LSTMDetector(LSTMDetector.Params(refiner_model=str(path), thread_points=True)).thread_points
+
+
 def test_choose_refiner_threshold_maximises_f1():
     rows = [
         {"candidates": [[100, 100, 0.9], [300, 300, 0.4]], "truth": [100, 100], "image_size": (640, 480)},
@@ -203,6 +217,30 @@ def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path)
     # the end at the tip is near it (a positive for the refiner), the other end far from it
     near = np.sort(np.hypot(*more.tip_offsets[more.kinds == line_end].T))
     assert near[0] < 15 and near[-1] > 100
+
+
+def test_collect_samples_with_thread_points_learns_from_the_points_along_the_longest_line(tmp_path):
+    import cv2
+    from suturekit.framework.imageops import to_gray
+    from suturekit.plugins.detectors.labels import LabelledImage
+    from suturekit.plugins.detectors.lstm import image_to_float
+    from suturekit.plugins.detectors.ridge_ends import thread_path_points
+
+    image = np.full((200, 300, 3), 200, np.uint8)
+    cv2.line(image, (40, 60), (250, 140), (40, 40, 40), 5)
+    path = tmp_path / "img.png"
+    cv2.imwrite(str(path), image)
+    labelled = [LabelledImage(path, np.array([[40.0, 60.0]]), group="g", negatives=np.zeros((0, 2)))]
+    plain = rt.collect_samples(labelled, None, randoms=1, seed=0)
+    more = rt.collect_samples(labelled, None, randoms=1, seed=0, thread_points=True)
+    points = thread_path_points(to_gray(image_to_float(cv2.imread(str(path)), 3)))
+    kind = rt.KINDS.index("thread_point")
+    assert len(points) >= 4 and np.sum(more.kinds == kind) == len(points)
+    assert np.array_equal(more.kinds[more.kinds != kind], plain.kinds)  # the rest as without
+    near = np.sort(np.hypot(*more.tip_offsets[more.kinds == kind].T))
+    assert near[0] < 15 and near[-1] > 100  # points by the tip (the refiner moves to it) and at the other end
+    p = rt.other_patch_p(more.kinds, rt.RefinerConfig(thread_point_weight=3.0))
+    assert np.isclose(p[more.kinds == kind].sum(), 3 / (1 + 3))  # no other ends nor proposals given: randoms 1
 
 
 def test_each_kind_of_other_patch_gets_its_weights_share_whatever_its_count():
@@ -350,6 +388,8 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     (["--refiner", "--line-ends", "--line-end-weight", "nan"], "--line-end-weight must be a finite number >= 0"),
     (["--refiner", "--line-ends", "--max-line-ends", "-2"], "--max-line-ends must be >= 0"),
     (["--negative-weight", "2"], "--negative-weight goes with --refiner"),
+    (["--thread-points"], "--thread-points goes with --refiner"),
+    (["--refiner", "--thread-points", "--thread-point-weight", "-1"], "--thread-point-weight must be a finite number >= 0"),
     (["--refiner", "--negative-weight", "-1"], "--negative-weight must be a finite number >= 0"),
     (["--refiner", "--negative-weight", "inf"], "--negative-weight must be a finite number >= 0"),
 ])
@@ -374,4 +414,9 @@ def test_negative_weight_reaches_the_refiner_config(tmp_path, monkeypatch):
     assert main([*args, "--negative-weight", "4"]) == 0
     assert seen.pop("config").other_weights == (4.0, 2.0, 1.0)
     assert main(args) == 0
-    assert seen["config"].other_weights == rt.RefinerConfig().other_weights == (2.0, 2.0, 1.0)
+    assert seen.pop("config").other_weights == rt.RefinerConfig().other_weights == (2.0, 2.0, 1.0)
+    assert main([*args, "--thread-points", "--thread-point-weight", "2.5"]) == 0
+    config = seen.pop("config")
+    assert config.thread_points and config.thread_point_weight == 2.5
+    assert main(args) == 0
+    assert not seen["config"].thread_points

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from suturekit.framework.plugin import StageContext
 from suturekit.plugins.detectors.lstm import LSTMDetector
-from suturekit.plugins.detectors.ridge_ends import fill_holes, ridge_end_points
+from suturekit.plugins.detectors.ridge_ends import fill_holes, line_skeleton, longest_path, ridge_end_points, thread_path_points
 
 
 def _curve(a, b, bend=40.0, n=200):
@@ -62,6 +62,42 @@ def test_only_the_longest_lines_give_ends():
     assert all(_nearest(longest, p) <= 12 for p in long_line)
     assert all(_nearest(longest, p) > 30 for p in short_line)
     assert len(ridge_end_points(np.full((300, 420), 0.5, np.float32))) == 0  # a flat image: no line
+
+
+def test_the_longest_path_runs_between_the_two_farthest_ends():
+    """A T of skeleton pixels: a bar 80 long, a stem of 30 from its middle: the path is the bar."""
+    skeleton = np.zeros((60, 100), bool)
+    skeleton[10, 10:90] = True
+    skeleton[11:41, 50] = True
+    ys, xs = np.nonzero(skeleton)
+    path = longest_path(skeleton, ys, xs)
+    assert {tuple(path[0]), tuple(path[-1])} == {(10, 10), (89, 10)}
+    assert len(path) == 80 and np.all(np.abs(np.diff(path, axis=0)).max(axis=1) == 1)  # 8-connected steps
+    # a path of one pixel
+    single = np.zeros((5, 5), bool)
+    single[2, 2] = True
+    assert longest_path(single, *np.nonzero(single)).tolist() == [[2, 2]]
+
+
+@pytest.mark.parametrize("stroke", [True, False], ids=["a stroke touching the tip", "a free tip"])
+def test_thread_points_reach_the_tip_where_a_clutter_stroke_runs_on_from_it(stroke):
+    """A long dark thread (the noise scenario's: black, 6 px) whose tip a grey clutter stroke
+    (3 px) touches and runs on from for 150 px: the longest path goes on along the stroke past
+    the tip, and the point where its grey steps lies at the tip; without the stroke the path's
+    end does. Short clutter strokes elsewhere are not the longest line."""
+    image = np.full((420, 640), 0.8, np.float32)
+    tip, end = np.array([420.0, 300.0]), np.array([80.0, 80.0])
+    _draw(image, _curve(end, tip, bend=60), 0.1, 6)
+    if stroke:
+        _draw(image, _curve(tip + (2, 2), (560.0, 330.0), bend=-40), 0.45, 3)
+    _draw(image, _curve((480.0, 60.0), (600.0, 110.0), bend=10), 0.45, 3)
+    image += np.random.default_rng(1).normal(0, 0.01, image.shape).astype(np.float32)
+    points = thread_path_points(image)
+    assert _nearest(points, tip) <= 8 and _nearest(points, end) <= 12
+    assert all(_nearest(points, p) > 40 for p in ((480.0, 60.0), (600.0, 110.0)))
+    assert len(points) <= 8  # three steps at each end and one grey step each
+    assert len(thread_path_points(np.full((300, 420), 0.5, np.float32))) == 0
+    assert line_skeleton(np.full((300, 420), 0.5, np.float32)) is None
 
 
 def test_fill_holes_closes_small_holes_only():
