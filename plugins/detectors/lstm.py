@@ -275,9 +275,9 @@ class LSTMParams(DetectorParams):
     ridge_prior: float = Field(
         0.05, gt=0, le=1, description="with ridge_fallback: the proposal confidence a line end is weighed by (as an LSTM confidence, see proposal_weight)",
     )
-    thread_points: bool | None = Field(
-        None,
-        description="with refine: points along both ends of the image's longest line (`thread_path_points`: its last few steps and where its grey steps, the tip of a thread a clutter stroke touches) join the LSTM's proposals (None: where the refiner was trained with them, its metadata's thread_points)",
+    thread_points: bool = Field(
+        True,
+        description="with refine: points along both ends of the image's longest line (`thread_path_points`: its last few steps, and where its grey steps, the tip of a thread that a clutter stroke touches) join the LSTM's proposals (the LSTM, seeing the image at 640x480, often proposes nothing there)",
     )
     thread_prior: float = Field(
         0.05, gt=0, le=1, description="with thread_points: the proposal confidence those points are weighed by (as an LSTM confidence, see proposal_weight)",
@@ -327,8 +327,6 @@ class LSTMDetector(Detector):
             self.refiner = TipRefiner(self.params.refiner_model, self.params.threads)
         self._seen: dict[str, tuple[np.ndarray, tuple[int, int], np.ndarray]] = {}
         own = self.refiner.metadata if self.refiner is not None else self.metadata
-        # a refiner that learnt from the points along the longest line is shown them
-        self.thread_points = self.params.thread_points if self.params.thread_points is not None else own.get("thread_points") == "true"
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
     def predict(self, image: np.ndarray, *, as_float: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -370,10 +368,11 @@ class LSTMDetector(Detector):
             cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
             cand[:, :2] = from_input_pixels(cand[:, :2], size)
             picture = as_float if self.refiner.channels == self.channels else image_to_float(image, self.refiner.channels)
-            if self.thread_points:
+            if p.thread_points:
                 from .ridge_ends import thread_path_points
 
-                points = thread_path_points(to_gray(picture))
+                # the grey of the view itself: the same values as the picture's, without its float checks
+                points = thread_path_points(to_gray(image))
                 cand = np.vstack([cand, np.column_stack([points, np.full(len(points), p.thread_prior)])])
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate

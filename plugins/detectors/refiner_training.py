@@ -385,8 +385,7 @@ def train_refiner_from_folder(
         from suturekit.framework.detection import evaluate_detector
 
         detector = LSTMDetector(LSTMDetector.Params(model=None if lstm_model is None else str(lstm_model), refiner_model=str(out),
-                                                    threshold=0.01, max_candidates=8, threads=threads,
-                                                    thread_points=config.thread_points))
+                                                    threshold=0.01, max_candidates=8, threads=threads))
         rows = evaluate_detector(val_dir, detector)["rows"]
         threshold, f1 = choose_refiner_threshold(rows)
         set_threshold(out, threshold)

@@ -150,20 +150,6 @@ def test_set_threshold_is_read_by_the_detector(trained, tmp_path):
     assert LSTMDetector(LSTMDetector.Params(refiner_model=str(copy), threshold=0.7)).threshold == pytest.approx(0.7)
 
 
-def test_a_refiner_trained_with_thread_points_turns_them_on(trained, tmp_path):
-    """The detector shows the points along the longest line to a refiner whose metadata says it
-    learnt from them (an exported one with ``thread_points``), not to others, unless told."""
-    from suturekit.plugins.detectors.lstm import LSTMDetector
-
-    net, path, _, _ = trained
-    with_points = rt.export_refiner(net, tmp_path / "tp.onnx", {"seed": 0, "thread_points": "true"})
-    assert TipRefiner(with_points).metadata["thread_points"] == "true"
-    assert LSTMDetector(LSTMDetector.Params(refiner_model=str(with_points))).thread_points
-    assert not LSTMDetector(LSTMDetector.Params(refiner_model=str(with_points), thread_points=False)).thread_points
-    assert not LSTMDetector(LSTMDetector.Params(refiner_model=str(path))).thread_points
-    assert LSTMDetector(LSTMDetector.Params(refiner_model=str(path), thread_points=True)).thread_points
-
-
 def test_choose_refiner_threshold_maximises_f1():
     rows = [
         {"candidates": [[100, 100, 0.9], [300, 300, 0.4]], "truth": [100, 100], "image_size": (640, 480)},

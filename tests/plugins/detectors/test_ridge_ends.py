@@ -100,6 +100,25 @@ def test_thread_points_reach_the_tip_where_a_clutter_stroke_runs_on_from_it(stro
     assert line_skeleton(np.full((300, 420), 0.5, np.float32)) is None
 
 
+@pytest.mark.parametrize("thread_points", [True, False])
+def test_the_points_along_the_longest_line_are_refined_when_the_lstm_proposes_nothing_there(monkeypatch, thread_points):
+    """The LSTM's only proposal lies far from the line's end (its cells all at 0); with
+    thread_points (the default) the points along the longest line are refined too and one of
+    them reaches the tip."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5, thread_points=thread_points))
+    assert LSTMDetector.Params().thread_points
+    detector.refiner = _EndRefiner()
+    detector.refiner.channels = detector.channels
+    image = np.full((300, 420, 3), 200, np.uint8)
+    _draw(image, _curve((60.0, 250.0), _EndRefiner.tip, bend=30), (40, 40, 40), 5)
+    monkeypatch.setattr(detector, "predict", lambda image, as_float=None: (np.zeros((3, 15, 20), np.float32), np.zeros((3, 15, 20, 2), np.float32)))
+    found = detector.detect(image)
+    if thread_points:
+        assert found[0, :2].tolist() == list(_EndRefiner.tip) and found[0, 2] >= 0.5
+    else:
+        assert np.hypot(*(found[0, :2] - _EndRefiner.tip)) > 20
+
+
 def test_fill_holes_closes_small_holes_only():
     mask = np.zeros((40, 60), bool)
     mask[5:15, 5:15] = True
