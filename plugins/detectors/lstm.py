@@ -13,7 +13,10 @@ previous box fed back); a box is the 32 px label box of the tip at 640x480, so a
 confidence and the tip's position, which a rezoom step refines from the fine feature maps
 around it (TensorBox's refinement). Decoding in a cell stops at the first step below the
 confidence threshold. Candidates of all cells are merged by non-maximum suppression (within
-``nms_radius_px`` at 640x480), best first, and mapped back to the pixels of the image given.
+``nms_radius_px`` at 640x480), best first, and mapped back to the pixels of the image given;
+with ``thread_points`` (on by default) points along both ends of the view's longest line join
+them (`suturekit.plugins.detectors.ridge_ends.thread_path_points`: where a clutter stroke touches
+the thread's free end, the LSTM at 640x480 often proposes nothing there).
 The final choice among them (``refine``, on by default): each candidate is looked at again in a
 full-resolution patch by a small CNN (`suturekit.plugins.detectors.refiner`) that tells the
 free end from the thread's other end and from clutter and puts the tip to a pixel; its

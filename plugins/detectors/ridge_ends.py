@@ -14,6 +14,10 @@ half the other's magnitude so that blobs score low), scale-normalised (sigma squ
 (above ``level`` of the 99.5th percentile) are closed (holes up to ``max_hole_px`` filled: a
 dark thread with a specular stripe on its axis is a tube, whose skeleton would be a loop
 without an end) and thinned; a skeleton pixel with exactly one neighbour is an end.
+
+The same skeleton gives the detector's ``thread_points`` (`thread_path_points`), which it looks at
+in every view: the longest path through it (`longest_path`) is the thread's, and points along its
+two ends and where its grey steps are proposals.
 """
 from __future__ import annotations
 
