@@ -179,21 +179,28 @@ def test_collect_samples_visits_tips_negatives_proposals_and_randoms(tmp_path):
     assert np.allclose(samples.tip_offsets[tips], 0.0)  # a tip's patch is centred on it
 
 
-def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path):
+def _one_line(tmp_path):
+    """A labelled image of one dark line (its tip at (40, 60)), its samples without extra
+    kinds, and the grey the detector's line map sees."""
     import cv2
     from suturekit.framework.imageops import to_gray
     from suturekit.plugins.detectors.labels import LabelledImage
     from suturekit.plugins.detectors.lstm import image_to_float
-    from suturekit.plugins.detectors.ridge_ends import ridge_end_points
 
     image = np.full((200, 300, 3), 200, np.uint8)
     cv2.line(image, (40, 60), (250, 140), (40, 40, 40), 5)  # one dark line: two ends
     path = tmp_path / "img.png"
     cv2.imwrite(str(path), image)
     labelled = [LabelledImage(path, np.array([[40.0, 60.0]]), group="g", negatives=np.zeros((0, 2)))]
-    plain = rt.collect_samples(labelled, None, randoms=1, seed=0)
+    return labelled, rt.collect_samples(labelled, None, randoms=1, seed=0), to_gray(image_to_float(cv2.imread(str(path)), 3))
+
+
+def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path):
+    from suturekit.plugins.detectors.ridge_ends import ridge_end_points
+
+    labelled, plain, gray = _one_line(tmp_path)
     more = rt.collect_samples(labelled, None, randoms=1, seed=0, line_ends=True)
-    ends = ridge_end_points(to_gray(image_to_float(cv2.imread(str(path)), 3)))
+    ends = ridge_end_points(gray)
     line_end = rt.KINDS.index("line_end")
     assert len(ends) >= 2 and np.sum(plain.kinds == line_end) == 0
     assert np.sum(more.kinds == line_end) == len(ends)  # the line's ends (and a spur's), a kind of their own
@@ -206,20 +213,11 @@ def test_collect_samples_with_line_ends_learns_from_the_lines_ends_too(tmp_path)
 
 
 def test_collect_samples_with_thread_points_learns_from_the_points_along_the_longest_line(tmp_path):
-    import cv2
-    from suturekit.framework.imageops import to_gray
-    from suturekit.plugins.detectors.labels import LabelledImage
-    from suturekit.plugins.detectors.lstm import image_to_float
     from suturekit.plugins.detectors.ridge_ends import thread_path_points
 
-    image = np.full((200, 300, 3), 200, np.uint8)
-    cv2.line(image, (40, 60), (250, 140), (40, 40, 40), 5)
-    path = tmp_path / "img.png"
-    cv2.imwrite(str(path), image)
-    labelled = [LabelledImage(path, np.array([[40.0, 60.0]]), group="g", negatives=np.zeros((0, 2)))]
-    plain = rt.collect_samples(labelled, None, randoms=1, seed=0)
+    labelled, plain, gray = _one_line(tmp_path)
     more = rt.collect_samples(labelled, None, randoms=1, seed=0, thread_points=True)
-    points = thread_path_points(to_gray(image_to_float(cv2.imread(str(path)), 3)))
+    points = thread_path_points(gray)
     kind = rt.KINDS.index("thread_point")
     assert len(points) >= 4 and np.sum(more.kinds == kind) == len(points)
     assert np.array_equal(more.kinds[more.kinds != kind], plain.kinds)  # the rest as without
