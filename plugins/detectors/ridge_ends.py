@@ -66,16 +66,10 @@ def ridge_end_points(
     (skeleton components of at least ``min_length_px`` pixels at half resolution), longest first.
     ``gray``: float32 HxW; the line map's strongest pixels (above ``level`` x its 99.5th
     percentile) form the lines."""
-    gray = np.asarray(gray, np.float32)
-    h, w = gray.shape
-    if h < 4 * SHRINK or w < 4 * SHRINK:
+    found = line_skeleton(gray, level=level, max_hole_px=max_hole_px)
+    if found is None:
         return np.zeros((0, 2))
-    small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
-    strength = line_strength(small)
-    top = float(np.percentile(strength, 99.5))
-    if top <= MIN_STRENGTH:
-        return np.zeros((0, 2))
-    skeleton = skeletonize(fill_holes(strength > level * top, max_hole_px))
+    skeleton = found[1]
     count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros((0, 2))
@@ -89,9 +83,10 @@ def ridge_end_points(
     return (points.astype(np.float64) + 0.5) * SHRINK - 0.5
 
 
-def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 100) -> np.ndarray | None:
-    """The thinned line map of ``gray`` (float32 HxW) at half resolution (bool), or None where
-    the image has no lines (see the module's doc)."""
+def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 100) -> tuple[np.ndarray, np.ndarray] | None:
+    """``gray`` (float32 HxW) shrunk to half resolution and its thinned line map there (bool):
+    the line map's strongest pixels, above ``level`` x its 99.5th percentile, holes up to
+    ``max_hole_px`` filled (see the module's doc); None where the image has no lines."""
     gray = np.asarray(gray, np.float32)
     h, w = gray.shape
     if h < 4 * SHRINK or w < 4 * SHRINK:
@@ -101,7 +96,7 @@ def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 1
     top = float(np.percentile(strength, 99.5))
     if top <= MIN_STRENGTH:
         return None
-    return skeletonize(fill_holes(strength > level * top, max_hole_px))
+    return small, skeletonize(fill_holes(strength > level * top, max_hole_px))
 
 
 def longest_path(skeleton: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -144,10 +139,10 @@ def thread_path_points(gray: np.ndarray, *, step_px: float = 16.0, reach_px: flo
     longest curvilinear structure; where a clutter stroke touches its free end the path runs on
     along the stroke past the tip, and the tip is where the grey steps from the thread's to the
     stroke's."""
-    gray = np.asarray(gray, np.float32)
-    skeleton = line_skeleton(gray)
-    if skeleton is None:
+    found = line_skeleton(gray)
+    if found is None:
         return np.zeros((0, 2))
+    small, skeleton = found
     count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros((0, 2))
@@ -161,8 +156,6 @@ def thread_path_points(gray: np.ndarray, *, step_px: float = 16.0, reach_px: flo
     path = best[1]
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]) * SHRINK
     total = along[-1]
-    h, w = gray.shape
-    small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
     darkest = cv2.erode(small, np.ones((3, 3), np.uint8))
     brightest = cv2.dilate(small, np.ones((3, 3), np.uint8))
     # the line's grey: its far side from the ground (a dark or a bright line)
