@@ -39,6 +39,15 @@ def check_box(box, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
     return x0, y0, x1, y1
 
 
+def unit_float(image: np.ndarray) -> np.ndarray:
+    """A float32 copy of ``image`` clipped to [0, 1], NaN as 0 (+inf 1, -inf 0). Clipping first
+    and then zeroing the NaNs gives what ``np.nan_to_num`` then a clip give, several times faster
+    (nan_to_num took 9 ms on a 749x441x3 view)."""
+    out = np.clip(np.asarray(image, np.float32), 0.0, 1.0)
+    np.copyto(out, np.float32(0.0), where=np.isnan(out))
+    return out
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
     """The image as float32 HxW grey in [0, 1].
 
@@ -61,8 +70,7 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     elif image.dtype == bool:
         gray = image.astype(np.float32)
     elif image.dtype.kind == "f":
-        gray = np.nan_to_num(image.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0)
-        np.clip(gray, 0.0, 1.0, out=gray)
+        gray = unit_float(image)
     else:
         raise ValueError(
             f"unsupported image dtype {image.dtype} (use uint8, uint16, bool or float)"

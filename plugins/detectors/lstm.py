@@ -47,7 +47,7 @@ import numpy as np
 from pydantic import Field
 from suturekit.framework.errors import ReconstructionError, UsageError
 from suturekit.framework.hookspecs import hookimpl
-from suturekit.framework.imageops import to_gray
+from suturekit.framework.imageops import to_gray, unit_float
 from suturekit.framework.plugin import Detector, DetectorParams, StageContext
 
 from ._onnx import open_session
@@ -78,7 +78,7 @@ def image_to_float(image: np.ndarray, channels: int) -> np.ndarray:
         gray = to_gray(image)
         return np.repeat(gray[:, :, None], 3, axis=2)
     scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(image.dtype)
-    out = image.astype(np.float32) * np.float32(scale) if scale else np.clip(np.nan_to_num(image.astype(np.float32)), 0, 1)
+    out = image.astype(np.float32) * np.float32(scale) if scale else unit_float(image)
     return out
 
 
@@ -374,7 +374,6 @@ class LSTMDetector(Detector):
             if p.thread_points:
                 from .ridge_ends import thread_path_points
 
-                # the grey of the view itself: the same values as the picture's, without its float checks
                 points = thread_path_points(to_gray(image))
                 cand = np.vstack([cand, np.column_stack([points, np.full(len(points), p.thread_prior)])])
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)

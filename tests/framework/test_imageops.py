@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from suturekit.framework.imageops import auto_polarity, sample_cubic, sample_cubic_window, to_float, to_gray
+from suturekit.framework.imageops import auto_polarity, sample_cubic, sample_cubic_window, to_float, to_gray, unit_float
 
 
 def test_uint8_and_uint16_scale_to_unit_range():
@@ -302,3 +302,18 @@ def test_sample_cubic_window_samples_as_the_whole_image_does(channels):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * 255)  # float32 positions, shifted
     scaled = sample_cubic_window(image, inside, convert=to_float)
     np.testing.assert_allclose(scaled, sample_cubic_window(image, inside) / 255.0, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_unit_float_is_nan_to_num_then_clip(dtype):
+    """NaN 0, +inf 1, -inf 0, the rest clipped to [0, 1], float32: what np.nan_to_num and a clip
+    give, for every value (to_gray and the detector's input take their float images through it)."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(0.5, 0.7, (60, 80, 3)).astype(dtype)
+    for value, count in ((np.nan, 200), (np.inf, 100), (-np.inf, 100)):
+        x.flat[rng.choice(x.size, count, replace=False)] = value
+    expected = np.clip(np.nan_to_num(x.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    out = unit_float(x)
+    assert out.dtype == np.float32 and np.array_equal(out, expected)
+    assert out is not x and np.isnan(x).any()  # a copy: the input keeps its NaNs
+    assert np.array_equal(to_gray(x[:, :, 0]), expected[:, :, 0])
