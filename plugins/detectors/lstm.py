@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -310,6 +310,15 @@ class LSTMParams(DetectorParams):
     threads: int = Field(1, ge=1, le=16, description="onnxruntime intra-op threads")
 
 
+class SeenView(NamedTuple):
+    """What `LSTMDetector.detect` keeps of a view for the stereo steps of `LSTMDetector.reconcile`."""
+
+    picture: np.ndarray  # the float picture the refiner saw (the content window)
+    origin: tuple[int, int]  # its top-left corner (x0, y0) in the view
+    refined: np.ndarray  # every refined candidate (N, 3) in the view's pixels, before the choice
+    lines: tuple[np.ndarray, np.ndarray] | None = None  # the picture's `line_skeleton` (None: not built)
+
+
 class LSTMDetector(Detector):
     """The learned tip detector of the paper: CNN + LSTM decoding boxes per cell (Section II)."""
 
@@ -328,7 +337,7 @@ class LSTMDetector(Detector):
             from .refiner import TipRefiner
 
             self.refiner = TipRefiner(self.params.refiner_model, self.params.threads)
-        self._seen: dict[str, tuple[np.ndarray, tuple[int, int], np.ndarray]] = {}
+        self._seen: dict[str, SeenView] = {}
         own = self.refiner.metadata if self.refiner is not None else self.metadata
         self.threshold = self.params.threshold if self.params.threshold is not None else model_threshold(own)
 
@@ -371,22 +380,36 @@ class LSTMDetector(Detector):
             cand = suppress_nearby(cand, p.nms_radius_px, p.proposals)
             cand[:, :2] = from_input_pixels(cand[:, :2], size)
             picture = as_float if self.refiner.channels == self.channels else image_to_float(image, self.refiner.channels)
+            lines = None  # the view's line map (`line_skeleton`), built once for both kinds of line proposals
             if p.thread_points:
-                from .ridge_ends import thread_path_points
+                from .ridge_ends import LONGEST_LINES, line_skeleton, thread_path_points
 
-                points = thread_path_points(to_gray(image))
+                # all the lines the line-end fallback may look at (thread_points takes the longest two)
+                lines = line_skeleton(self.gray_of(image, picture), longest=LONGEST_LINES)
+                points = thread_path_points(None, lines=lines)
                 cand = np.vstack([cand, np.column_stack([points, np.full(len(points), p.thread_prior)])])
             cand = self.refiner.refine(picture, cand, prior_weight=p.proposal_weight)
             # two proposals refined onto the same tip are one candidate
             cand = suppress_nearby(cand, self.nms_px(size[0]))
             cand[:, :2] += (x0, y0)
             if ctx is not None and ctx.view in ("left", "right"):
-                # for `reconcile`: the picture (the stereo search) and every refined candidate
-                self._seen[ctx.view] = (picture, (x0, y0), cand.copy())
+                # for `reconcile`: the picture (the stereo search), every refined candidate and
+                # the line map (the line-end fallback; None where thread_points is off)
+                self._seen[ctx.view] = SeenView(picture, (x0, y0), cand.copy(), lines)
             cand = self.choose(cand)
         if ctx is not None:
             ctx.log("cells_confidence", confidence.max(axis=0).astype(np.float32))
         return cand
+
+    @staticmethod
+    def gray_of(image: np.ndarray, picture: np.ndarray) -> np.ndarray:
+        """``to_gray(image)``, from ``picture`` (``image_to_float(image, c)``, already scaled to
+        [0, 1]) where that is the image's own channels: the same values without converting again."""
+        if picture.ndim == 2:
+            return picture
+        if np.asarray(image).ndim == 3 and picture.dtype == np.float32:
+            return cv2.cvtColor(picture, cv2.COLOR_BGR2GRAY)
+        return to_gray(image)
 
     def choose(self, refined: np.ndarray) -> np.ndarray:
         """The candidates a view reports from its refined ones (N, 3) (x, y, the refiner's
@@ -413,8 +436,8 @@ class LSTMDetector(Detector):
         not in doubt at ``ridge_accept``. Tips left on different rows are paired along them
         (``row_pairing``, `pair_on_rows`)."""
         try:
-            if self.refiner is not None and all(len(self._seen.get(v, ())) > 2 for v in ("left", "right")):
-                refined = {v: self._seen[v][2] for v in ("left", "right")}
+            if self.refiner is not None and all(v in self._seen for v in ("left", "right")):
+                refined = {v: self._seen[v].refined for v in ("left", "right")}
                 chosen = super().reconcile(self.weigh_and_search(outputs, refined, ctx), ctx)
                 if self.params.ridge_fallback and self.tips_in_doubt(chosen):
                     refined = {v: self.with_line_ends(v, refined[v]) for v in ("left", "right")}
@@ -462,7 +485,7 @@ class LSTMDetector(Detector):
         """``outputs`` with each view's ``alternatives`` (K, 2) and ``alternatives_below_mm``: row k of
         the two views is the k-th other tip pair to trace from (`alternative_pairs`), for the runner
         (`Runner.run`), when the chosen pair's run fails or gives a short thread."""
-        radius = self.nms_px(max(self._seen[v][0].shape[1] for v in ("left", "right")))
+        radius = self.nms_px(max(self._seen[v].picture.shape[1] for v in ("left", "right")))
         pairs = alternative_pairs(refined["left"], refined["right"], outputs["left"]["tip"], outputs["right"]["tip"],
                                   tolerance=self.params.stereo_row_tolerance_px, apart_px=radius,
                                   limit=self.params.alternatives, min_product=self.params.alternatives_min)
@@ -510,8 +533,8 @@ class LSTMDetector(Detector):
         proposal of confidence ``ridge_prior``; best first, near duplicates merged."""
         from .ridge_ends import ridge_end_points
 
-        picture, (x0, y0) = self._seen[view][:2]
-        ends = ridge_end_points(to_gray(picture))
+        picture, (x0, y0), _, lines = self._seen[view]
+        ends = ridge_end_points(None if lines is not None else to_gray(picture), lines=lines)
         refined = np.asarray(refined, np.float64).reshape(-1, 3)
         if len(ends) and len(refined):
             local = refined[:, :2] - (x0, y0)
@@ -566,7 +589,7 @@ class LSTMDetector(Detector):
         if seen is None:
             return None
         x, y = (float(v) for v in point)
-        picture, (x0, y0) = seen[:2]
+        picture, (x0, y0) = seen.picture, seen.origin
         width = picture.shape[1]
         # disparity x_left - x_right > 0: the right view's tip lies left of the left view's
         lo, hi = (x0, x) if other == "right" else (x, x0 + width - 1)

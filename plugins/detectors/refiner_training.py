@@ -35,7 +35,7 @@ from .labels import LabelledImage
 from .lstm import image_to_float
 from .model import TipPatchNet
 from .refiner import CONTEXT_SCALE, PATCH_PX, REACH_PX, REFINER_FORMAT, extract_patches, prepare_patches, shrink, to_shrunk_pixels
-from .ridge_ends import ridge_end_points, thread_path_points
+from .ridge_ends import LONGEST_LINES, line_skeleton, ridge_end_points, thread_path_points
 from .training import OPSET, Photometry, finish_onnx, loaded_views
 
 CONTEXT_PX = 112  # a patch plus the largest shift and rotation margin
@@ -103,12 +103,14 @@ def collect_samples(labelled: Sequence[LabelledImage], propose: Callable[[np.nda
         h, w = raw.shape[:2]
         proposals = propose(raw)[:, :2] if propose is not None else np.zeros((0, 2))
         image = image_to_float(raw, channels)
-        ends = ridge_end_points(to_gray(image)) if line_ends else np.zeros((0, 2))
+        # the line map once for both kinds of line points
+        lines = line_skeleton(to_gray(image), longest=LONGEST_LINES) if line_ends or thread_points else None
+        ends = ridge_end_points(None, lines=lines) if line_ends else np.zeros((0, 2))
         if max_line_ends is not None and len(ends) > max_line_ends:
             # a draw of its own, so the random points stay those drawn without line ends
             picked = np.random.default_rng([seed, index, 4]).choice(len(ends), size=max_line_ends, replace=False)
             ends = ends[np.sort(picked)]
-        path_points = thread_path_points(to_gray(image)) if thread_points else np.zeros((0, 2))
+        path_points = thread_path_points(None, lines=lines) if thread_points else np.zeros((0, 2))
         groups_of_points = [(0, tips), (1, negatives), (2, proposals), (3, rng.uniform((0, 0), (w - 1, h - 1), size=(randoms, 2))),
                             (4, ends), (5, path_points)]
         shrunk = shrink(image, context_scale) if scales == 2 else None

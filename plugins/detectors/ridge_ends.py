@@ -28,6 +28,7 @@ from suturekit.plugins.filters import eigen_terms, hessian
 
 SHRINK = 2  # the line map is computed at half resolution (the thread stays at least a pixel wide)
 SIGMAS = (1.5, 3.0)  # Gaussian scales at half resolution: 3 and 6 px at full resolution
+LONGEST_LINES = 4  # `ridge_end_points`: the ends of this many longest lines (the detector's line-end fallback)
 MIN_STRENGTH = 1e-3  # below this (a grey step of about 0.01) the strongest pixels are rounding, not lines
 
 
@@ -55,21 +56,21 @@ def fill_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
 
 
 def ridge_end_points(
-    gray: np.ndarray,
+    gray: np.ndarray | None,
     *,
-    components: int = 4,
+    components: int = LONGEST_LINES,
     level: float = 0.25,
     max_hole_px: int = 100,
     min_length_px: int = 15,
+    lines: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """(N, 2) float64 (x, y) in ``gray``'s pixels: the ends of the ``components`` longest lines
     (skeleton components of at least ``min_length_px`` pixels at half resolution), longest first.
     ``gray``: float32 HxW; the line map's strongest pixels (above ``level`` x its 99.5th
-    percentile) form the lines."""
-    found = line_skeleton(gray, level=level, max_hole_px=max_hole_px)
-    if found is None:
-        return np.zeros((0, 2))
-    skeleton = found[1]
+    percentile) form the lines. ``lines``: `line_skeleton` of ``gray`` with at least
+    ``components`` longest lines, where the caller has it (``gray``, ``level`` and
+    ``max_hole_px`` are then not used)."""
+    skeleton = (lines if lines is not None else line_skeleton(gray, level=level, max_hole_px=max_hole_px, longest=components))[1]
     count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros((0, 2))
@@ -83,20 +84,48 @@ def ridge_end_points(
     return (points.astype(np.float64) + 0.5) * SHRINK - 0.5
 
 
-def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 100) -> tuple[np.ndarray, np.ndarray] | None:
+def line_skeleton(gray: np.ndarray, *, level: float = 0.25, max_hole_px: int = 100,
+                  longest: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``gray`` (float32 HxW) shrunk to half resolution and its thinned line map there (bool):
     the line map's strongest pixels, above ``level`` x its 99.5th percentile, holes up to
-    ``max_hole_px`` filled (see the module's doc); None where the image has no lines."""
+    ``max_hole_px`` filled (see the module's doc); no pixel where the image has no lines. With
+    ``longest``, only the lines that could be among the ``longest`` with the most skeleton pixels
+    are thinned (`thin_longest`): those ``longest`` are the same pixels as in the whole skeleton."""
     gray = np.asarray(gray, np.float32)
     h, w = gray.shape
-    if h < 4 * SHRINK or w < 4 * SHRINK:
-        return None
+    if h < 4 * SHRINK or w < 4 * SHRINK:  # too small for the line map's scales
+        return np.zeros((h // SHRINK, w // SHRINK), np.float32), np.zeros((h // SHRINK, w // SHRINK), bool)
     small = cv2.resize(gray, (w // SHRINK, h // SHRINK), interpolation=cv2.INTER_AREA)
     strength = line_strength(small)
     top = float(np.percentile(strength, 99.5))
     if top <= MIN_STRENGTH:
-        return None
-    return small, skeletonize(fill_holes(strength > level * top, max_hole_px))
+        return small, np.zeros(small.shape, bool)
+    mask = fill_holes(strength > level * top, max_hole_px)
+    return small, skeletonize(mask) if longest is None else thin_longest(mask, longest)
+
+
+def thin_longest(mask: np.ndarray, longest: int) -> np.ndarray:
+    """The skeleton (skimage's `skeletonize`) of the 8-connected components of ``mask`` (bool)
+    that may hold one of the ``longest`` skeleton components with the most pixels: the components
+    are thinned one by one, largest area first, each in its own box, until the next one's area
+    (which bounds its skeleton's size) falls below the ``longest``-th largest skeleton component
+    so far. Thinning is local (a pixel's fate depends on its 3x3 neighbourhood, where no other
+    component lies), so each thinned component is exactly its part of the whole skeleton, and the
+    ``longest`` largest skeleton components (ties included) are those of the whole; the smaller
+    ones, many in a textured view and most of the work, are left out."""
+    mask = np.asarray(mask, bool)
+    out = np.zeros(mask.shape, bool)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    sizes: list[int] = []  # the pixel counts of the skeleton components found so far
+    for label in np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable") + 1:
+        if len(sizes) >= longest and stats[label, cv2.CC_STAT_AREA] < sorted(sizes)[-longest]:
+            break
+        x, y, w, h = stats[label, :4]
+        piece = skeletonize(labels[y:y + h, x:x + w] == label)
+        out[y:y + h, x:x + w] |= piece
+        parts, _, part_stats, _ = cv2.connectedComponentsWithStats(piece.astype(np.uint8), connectivity=8)
+        sizes += part_stats[1:, cv2.CC_STAT_AREA].tolist()
+    return out
 
 
 def longest_path(skeleton: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -130,19 +159,17 @@ def longest_path(skeleton: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.nda
     return np.column_stack([xs[path], ys[path]])
 
 
-def thread_path_points(gray: np.ndarray, *, step_px: float = 16.0, reach_px: float = 32.0, step_reach_px: float = 320.0,
-                       components: int = 2) -> np.ndarray:
+def thread_path_points(gray: np.ndarray | None, *, step_px: float = 16.0, reach_px: float = 32.0, step_reach_px: float = 320.0,
+                       components: int = 2, lines: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(N, 2) float64 (x, y) in ``gray``'s pixels: points along both ends of the longest line's
     path (of the ``components`` largest skeleton components, the one whose diameter
     `longest_path` is longest): every ``step_px`` over the last ``reach_px``, and where the
     line's grey changes most within ``step_reach_px`` of each end. The thread is the image's
     longest curvilinear structure; where a clutter stroke touches its free end the path runs on
     along the stroke past the tip, and the tip is where the grey steps from the thread's to the
-    stroke's."""
-    found = line_skeleton(gray)
-    if found is None:
-        return np.zeros((0, 2))
-    small, skeleton = found
+    stroke's. ``lines``: `line_skeleton` of ``gray`` with at least ``components`` longest lines,
+    where the caller has it (``gray`` is then not used)."""
+    small, skeleton = lines if lines is not None else line_skeleton(gray, longest=components)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros((0, 2))

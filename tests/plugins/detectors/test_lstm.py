@@ -15,6 +15,7 @@ from suturekit.plugins.detectors import lstm
 from suturekit.plugins.detectors.lstm import (
     BUNDLED_MODEL,
     LSTMDetector,
+    SeenView,
     decode_cells,
     from_input_pixels,
     prepare_image,
@@ -309,7 +310,7 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
     picture = np.zeros((100, 600), np.float32)
     left = np.array([[500.0, 60.0, 0.9]])
     nothing = np.array([[100.0, 300.0, 0.8]])  # confident, but on another row
-    detector._seen = {"right": (picture, (10, 20), nothing)}
+    detector._seen = {"right": SeenView(picture, (10, 20), nothing)}
     found = detector.search_row(left, nothing, "right")
     assert found.tolist() == [300.0, 61.0, 0.9]  # the picture's (290, 41) in the view's pixels
     # nothing to search: a confident candidate on the row already, a weak tip, or the tip on
@@ -321,7 +322,7 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
         "left": {"tip": left[0, :2].copy(), "candidates": left},
         "right": {"tip": nothing[0, :2].copy(), "candidates": nothing},
     }
-    detector._seen = {"left": (picture, (0, 0), left), "right": (picture, (10, 20), nothing)}
+    detector._seen = {"left": SeenView(picture, (0, 0), left), "right": SeenView(picture, (10, 20), nothing)}
     reconciled = detector.reconcile(outputs, _ctx(None))
     assert reconciled["right"]["tip"].tolist() == [300.0, 61.0]
     assert detector._seen == {}
@@ -330,7 +331,7 @@ def test_stereo_search_finds_the_other_views_tip_on_the_row():
     right = reconciled["right"]["candidates"]
     assert right[:, :2].tolist() == [[300.0, 61.0]] and right[0, 2] >= 0.5
     off = LSTMDetector(LSTMDetector.Params(threshold=0.5, stereo_search=False, row_pairing=False))
-    off.refiner, off._seen = _RowRefiner(), {"left": (picture, (0, 0), left), "right": (picture, (10, 20), nothing)}
+    off.refiner, off._seen = _RowRefiner(), {"left": SeenView(picture, (0, 0), left), "right": SeenView(picture, (10, 20), nothing)}
     plain = off.reconcile({k: dict(v, candidates=v["candidates"][:1]) for k, v in outputs.items()}, _ctx(None))
     assert len(plain["right"]["candidates"]) == 1 and plain["right"]["tip"].tolist() == [100.0, 300.0]
 
@@ -349,7 +350,7 @@ class _WeakRowRefiner(_RowRefiner):
 
 def _pairing(detector, left, right, offsets=((0, 0), (10, 20))):
     picture = np.zeros((100, 600), np.float32)
-    detector._seen = {v: (picture, o, c) for v, o, c in zip(("left", "right"), offsets, (left, right))}
+    detector._seen = {v: SeenView(picture, o, c) for v, o, c in zip(("left", "right"), offsets, (left, right))}
     outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": right[0, :2].copy(), "candidates": right}}
     return detector.pair_on_rows(outputs)
 
@@ -374,7 +375,7 @@ def test_tips_on_different_rows_are_paired_along_the_rows():
         d.refiner = _RowRefiner()
         picture = np.zeros((100, 600), np.float32)
         left, right = np.array([[500.0, 60.0, 0.9]]), np.array([[100.0, 300.0, 0.8]])
-        d._seen = {"left": (picture, (0, 0), left), "right": (picture, (10, 20), right)}
+        d._seen = {"left": SeenView(picture, (0, 0), left), "right": SeenView(picture, (10, 20), right)}
         outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": right[0, :2].copy(), "candidates": right}}
         assert d.reconcile(outputs, _ctx(None))["right"]["tip"].tolist() == expected
 
@@ -396,7 +397,7 @@ def test_a_look_refined_off_the_picture_is_not_a_find():
 
     detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
     detector.refiner = Outside()
-    detector._seen = {"right": (np.zeros((100, 600), np.float32), (10, 20), np.zeros((0, 3)))}
+    detector._seen = {"right": SeenView(np.zeros((100, 600), np.float32), (10, 20), np.zeros((0, 3)))}
     assert detector.look_along_row((500.0, 60.0), "right", level=0.25) is None
     detector.refiner = _RowRefiner()
     assert detector.look_along_row((500.0, 60.0), "right", level=0.25).tolist() == [300.0, 61.0, 0.9]
@@ -434,7 +435,7 @@ def test_reconcile_prefers_the_tip_both_views_see():
     }
     outputs = {v: {"tip": detector.choose(r)[0, :2].copy(), "candidates": detector.choose(r)} for v, r in refined.items()}
     assert outputs["left"]["tip"].tolist() == [120.0, 80.0]  # alone, each view takes its best
-    detector._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    detector._seen = {v: SeenView(picture, (0, 0), r) for v, r in refined.items()}
     reconciled = detector.reconcile(outputs, _ctx(None))
     assert reconciled["left"]["tip"].tolist() == [500.0, 60.0]
     assert reconciled["right"]["tip"].tolist() == [400.0, 61.0]
@@ -442,7 +443,7 @@ def test_reconcile_prefers_the_tip_both_views_see():
         assert reconciled[view]["candidates"][:, 2].tolist() == sorted(reconciled[view]["candidates"][:, 2], reverse=True)
         assert len(reconciled[view]["candidates"]) == 1 and reconciled[view]["candidates"][0, 2] >= 0.45
     alone = LSTMDetector(LSTMDetector.Params(threshold=0.45, stereo_search=False, stereo_weight=0.0, row_pairing=False))
-    alone._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    alone._seen = {v: SeenView(picture, (0, 0), r) for v, r in refined.items()}
     # without the weighing both views keep their own best, on different rows: the pair on one
     # row is still chosen (`Detector.reconcile`), but from candidates that each view kept alone
     kept = alone.reconcile({v: dict(o) for v, o in outputs.items()}, _ctx(None))
@@ -461,7 +462,7 @@ def test_without_fallback_a_view_left_without_candidates_is_a_reconstruction_err
     alone = {v: detector.choose(r) for v, r in refined.items()}
     assert alone["right"][:, :2].tolist() == [[100.0, 300.0]] and alone["right"][0, 2] == pytest.approx(0.625)
     outputs = {v: {"tip": c[0, :2].copy(), "candidates": c} for v, c in alone.items()}
-    detector._seen = {v: (picture, (0, 0), r) for v, r in refined.items()}
+    detector._seen = {v: SeenView(picture, (0, 0), r) for v, r in refined.items()}
     with pytest.raises(ReconstructionError, match=r"detect\[right\].*stereo weighing"):
         detector.reconcile(outputs, StageContext(stage="detect", view=None, rng=np.random.default_rng(0)))
     assert detector._seen == {}

@@ -6,8 +6,18 @@ import cv2
 import numpy as np
 import pytest
 from suturekit.framework.plugin import StageContext
-from suturekit.plugins.detectors.lstm import LSTMDetector
-from suturekit.plugins.detectors.ridge_ends import fill_holes, line_skeleton, longest_path, ridge_end_points, thread_path_points
+from skimage.morphology import skeletonize
+from suturekit.framework.imageops import to_gray
+from suturekit.plugins.detectors import ridge_ends
+from suturekit.plugins.detectors.lstm import LSTMDetector, SeenView, image_to_float
+from suturekit.plugins.detectors.ridge_ends import (
+    fill_holes,
+    line_skeleton,
+    longest_path,
+    ridge_end_points,
+    thin_longest,
+    thread_path_points,
+)
 
 
 def _curve(a, b, bend=40.0, n=200):
@@ -97,7 +107,9 @@ def test_thread_points_reach_the_tip_where_a_clutter_stroke_runs_on_from_it(stro
     assert all(_nearest(points, p) > 40 for p in ((480.0, 60.0), (600.0, 110.0)))
     assert len(points) <= 8  # three steps at each end and one grey step each
     assert len(thread_path_points(np.full((300, 420), 0.5, np.float32))) == 0
-    assert line_skeleton(np.full((300, 420), 0.5, np.float32)) is None
+    small, skeleton = line_skeleton(np.full((300, 420), 0.5, np.float32))
+    assert small.shape == skeleton.shape == (150, 210) and not skeleton.any()
+    assert not line_skeleton(np.zeros((5, 5), np.float32))[1].any()  # too small for the line map
 
 
 @pytest.mark.parametrize("thread_points", [True, False])
@@ -117,6 +129,73 @@ def test_the_points_along_the_longest_line_are_refined_when_the_lstm_proposes_no
         assert found[0, :2].tolist() == list(_EndRefiner.tip) and found[0, 2] >= 0.5
     else:
         assert np.hypot(*(found[0, :2] - _EndRefiner.tip)) > 20
+
+
+def _ranked_components(skeleton, count):
+    """The ``count`` skeleton components with the most pixels (ties in raster order), as one mask."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
+    top = np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")[:count] + 1
+    return np.isin(labels, top) & skeleton
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_thinning_only_the_longest_lines_gives_their_pixels_of_the_whole_skeleton(seed):
+    """Random blobs, strokes and specks, and lines of equal length (ties at the cut): the
+    ``longest`` largest components of `thin_longest` are those of thinning the whole mask, pixel
+    for pixel, and it leaves most small components out."""
+    rng = np.random.default_rng(seed)
+    image = np.zeros((240, 320), np.uint8)
+    for _ in range(12):
+        cv2.circle(image, tuple(int(v) for v in rng.integers(0, 320, 2)), int(rng.integers(3, 25)), 255, -1)
+    for _ in range(10):
+        a, b = rng.integers(0, 240, 2), rng.integers(0, 320, 2)
+        cv2.line(image, (int(b[0]), int(a[0])), (int(b[1]), int(a[1])), 255, int(rng.integers(1, 6)))
+    for k in range(3):  # three equal bars
+        image[20 + 8 * k: 23 + 8 * k, 200:260] = 255
+    image[rng.random(image.shape) < 0.01] = 255  # specks
+    mask = image > 0
+    whole = skeletonize(mask)
+    for longest in (1, 2, 4, 6):
+        lazy = thin_longest(mask, longest)
+        assert np.array_equal(_ranked_components(lazy, longest), _ranked_components(whole, longest))
+        assert (lazy <= whole).all()  # every thinned pixel is one of the whole skeleton's
+    assert thin_longest(mask, 2).sum() < whole.sum()
+    assert not thin_longest(np.zeros((30, 30), bool), 4).any()
+
+
+def test_the_detector_builds_the_line_map_once_and_gives_the_fallback_the_same_ends(monkeypatch):
+    """`detect` keeps the view's line map (for thread_points) and `with_line_ends` takes its ends
+    from it: the same ends as from the picture's own grey, with no second `line_skeleton`."""
+    detector = LSTMDetector(LSTMDetector.Params(threshold=0.5))
+    detector.refiner = _EndRefiner()
+    detector.refiner.channels = detector.channels
+    image = np.full((300, 420, 3), 200, np.uint8)
+    _draw(image, _curve((60.0, 250.0), (330.0, 80.0), bend=30), (40, 40, 40), 5)
+    _draw(image, _curve((80.0, 40.0), (200.0, 90.0), bend=10), (90, 90, 90), 3)
+    calls = []
+    built = ridge_ends.line_skeleton
+    monkeypatch.setattr(ridge_ends, "line_skeleton", lambda *a, **k: calls.append(k) or built(*a, **k))
+    detector.detect(image, StageContext(stage="detect", view="left", rng=np.random.default_rng(0)))
+    seen = detector._seen["left"]
+    assert len(calls) == 1 and seen.lines is not None
+    refined = np.array([[5.0, 5.0, 0.2]])
+    with_cached = detector.with_line_ends("left", refined)
+    assert len(calls) == 1
+    detector._seen["left"] = seen._replace(lines=None)
+    assert np.array_equal(detector.with_line_ends("left", refined), with_cached)
+    assert len(calls) == 2 and len(with_cached) > 1
+
+
+@pytest.mark.parametrize("kind", ["uint8 BGR", "uint8 BGRA", "uint16 BGR", "float BGR", "uint8 grey"])
+def test_the_detectors_grey_of_its_picture_is_to_gray_of_the_image(kind):
+    rng = np.random.default_rng(3)
+    image = {"uint8 BGR": lambda: rng.integers(0, 256, (40, 50, 3)).astype(np.uint8),
+             "uint8 BGRA": lambda: rng.integers(0, 256, (40, 50, 4)).astype(np.uint8),
+             "uint16 BGR": lambda: rng.integers(0, 65536, (40, 50, 3)).astype(np.uint16),
+             "float BGR": lambda: rng.uniform(-0.2, 1.2, (40, 50, 3)),
+             "uint8 grey": lambda: rng.integers(0, 256, (40, 50)).astype(np.uint8)}[kind]()
+    for channels in (1, 3):
+        assert np.array_equal(LSTMDetector.gray_of(image, image_to_float(image, channels)), to_gray(image))
 
 
 def test_fill_holes_closes_small_holes_only():
@@ -170,7 +249,7 @@ def test_reconcile_looks_at_the_line_ends_when_the_tips_are_in_doubt(fallback):
     right_picture = np.full((300, 420), 0.8, np.float32)
     _draw(right_picture, _curve((60.0, 200.0), _EndRefiner.tip, bend=30), 0.2, 5)
     outputs = {"left": {"tip": left[0, :2].copy(), "candidates": left}, "right": {"tip": clutter[0, :2].copy(), "candidates": clutter}}
-    detector._seen = {"left": (np.zeros((300, 600), np.float32), (0, 0), left), "right": (right_picture, (0, 0), clutter)}
+    detector._seen = {"left": SeenView(np.zeros((300, 600), np.float32), (0, 0), left), "right": SeenView(right_picture, (0, 0), clutter)}
     reconciled = detector.reconcile(outputs, _ctx())
     assert detector._seen == {}
     if fallback:
@@ -195,7 +274,7 @@ def test_the_choice_among_the_line_ends_stands_only_if_it_is_not_in_doubt(monkey
     monkeypatch.setattr(detector, "weigh_and_search", lambda outputs, refined, ctx: calls.append(refined) or (first if len(calls) == 1 else second))
     monkeypatch.setattr(detector, "with_line_ends", lambda view, refined: refined)
     picture = np.zeros((300, 600), np.float32)
-    detector._seen = {v: (picture, (0, 0), np.array([[1.0, 1.0, 0.5]])) for v in ("left", "right")}
+    detector._seen = {v: SeenView(picture, (0, 0), np.array([[1.0, 1.0, 0.5]])) for v in ("left", "right")}
     reconciled = detector.reconcile({v: dict(o) for v, o in first.items()}, _ctx())
     assert len(calls) == 2
     assert reconciled["left"]["tip"].tolist() == ([200.0, 150.0] if stands else [500.0, 61.0])
