@@ -159,6 +159,23 @@ def longest_path(skeleton: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.nda
     return np.column_stack([xs[path], ys[path]])
 
 
+def thread_path(skeleton: np.ndarray, components: int = 2) -> np.ndarray | None:
+    """The longest line's path through a line map's ``skeleton`` (bool, half resolution): of its
+    ``components`` largest components, the diameter (`longest_path`) that is longest, (M, 2) (x,
+    y) from one end to the other in the skeleton's pixels; None where the skeleton is empty."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return None
+    best = None
+    for label in np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")[:components] + 1:
+        ys, xs = np.nonzero(labels == label)
+        path = longest_path(skeleton, ys, xs)
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0
+        if best is None or length > best[0]:
+            best = (length, path)
+    return best[1]
+
+
 def thread_path_points(gray: np.ndarray | None, *, step_px: float = 16.0, reach_px: float = 32.0, step_reach_px: float = 320.0,
                        components: int = 2, lines: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(N, 2) float64 (x, y) in ``gray``'s pixels: points along both ends of the longest line's
@@ -170,17 +187,9 @@ def thread_path_points(gray: np.ndarray | None, *, step_px: float = 16.0, reach_
     stroke's. ``lines``: `line_skeleton` of ``gray`` with at least ``components`` longest lines,
     where the caller has it (``gray`` is then not used)."""
     small, skeleton = lines if lines is not None else line_skeleton(gray, longest=components)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(skeleton.astype(np.uint8), connectivity=8)
-    if count <= 1:
+    path = thread_path(skeleton, components)
+    if path is None:
         return np.zeros((0, 2))
-    best = None
-    for label in np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")[:components] + 1:
-        ys, xs = np.nonzero(labels == label)
-        path = longest_path(skeleton, ys, xs)
-        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0
-        if best is None or length > best[0]:
-            best = (length, path)
-    path = best[1]
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]) * SHRINK
     total = along[-1]
     darkest = cv2.erode(small, np.ones((3, 3), np.uint8))
