@@ -55,6 +55,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="with --refiner: the points along both ends of each view's longest line (what the detector's thread_points propose) are learnt from too")
     p.add_argument("--thread-point-weight", type=float, default=1.0, metavar="W",
                    help="with --thread-points: their share of the non-tip patches against other ends (--negative-weight), proposals 2, random points 1 (default: 1)")
+    p.add_argument("--context-scale", type=float, default=None, metavar="F",
+                   help="with --refiner: how much the second look's image is shrunk, so that its 64 px patch shows 64 x F px of the "
+                        "surroundings (default: 3)")
     p.set_defaults(func=main)
 
 
@@ -93,6 +96,11 @@ def main(args: argparse.Namespace) -> int:
         value = getattr(args, name[2:].replace("-", "_"))
         if value is not None and not (value >= 0 and math.isfinite(value)):
             raise UsageError(f"{name} must be a finite number >= 0 (got {value})")
+    if args.context_scale is not None:
+        if not args.refiner:
+            raise UsageError("--context-scale goes with --refiner (the LSTM sees the whole image)")
+        if not (math.isfinite(args.context_scale) and 1 < args.context_scale <= 16):
+            raise UsageError(f"--context-scale must be a number above 1 and at most 16 (got {args.context_scale})")
     if args.max_line_ends < 0:
         raise UsageError(f"--max-line-ends must be >= 0 (got {args.max_line_ends})")
     if args.refiner:
@@ -124,6 +132,8 @@ def _train_refiner(args: argparse.Namespace, out: Path) -> int:
                            else (args.negative_weight, *RefinerConfig.other_weights[1:]),
                            max_line_ends=args.max_line_ends or None, thread_points=args.thread_points,
                            thread_point_weight=args.thread_point_weight)
+    if args.context_scale is not None:
+        config.context_scale = args.context_scale
     if args.lr is not None:
         config.lr = args.lr
     train_refiner_from_folder(args.data, out, args.proposals, config, val_dir=args.val, threads=args.threads, progress=not args.no_progress)

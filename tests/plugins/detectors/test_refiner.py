@@ -376,6 +376,9 @@ def test_refine_weighs_by_the_candidates_own_confidence(trained):
     (["--refiner", "--thread-points", "--thread-point-weight", "-1"], "--thread-point-weight must be a finite number >= 0"),
     (["--refiner", "--negative-weight", "-1"], "--negative-weight must be a finite number >= 0"),
     (["--refiner", "--negative-weight", "inf"], "--negative-weight must be a finite number >= 0"),
+    (["--context-scale", "6"], "--context-scale goes with --refiner"),
+    (["--refiner", "--context-scale", "1"], "--context-scale must be a number above 1 and at most 16"),
+    (["--refiner", "--context-scale", "nan"], "--context-scale must be a number above 1 and at most 16"),
 ])
 def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra, needle):
     from suturekit.framework.cli import main
@@ -390,6 +393,7 @@ def test_bad_line_end_options_are_one_line_usage_errors(tmp_path, capsys, extra,
 def test_negative_weight_reaches_the_refiner_config(tmp_path, monkeypatch):
     import suturekit.plugins.detectors.refiner_training as rt
     from suturekit.framework.cli import main
+    from suturekit.plugins.detectors.refiner import CONTEXT_SCALE
 
     seen = {}
     monkeypatch.setattr(rt, "train_refiner_from_folder", lambda data, out, proposals, config, **kw: seen.setdefault("config", config))
@@ -403,4 +407,6 @@ def test_negative_weight_reaches_the_refiner_config(tmp_path, monkeypatch):
     config = seen.pop("config")
     assert config.thread_points and config.thread_point_weight == 2.5
     assert main(args) == 0
-    assert not seen["config"].thread_points
+    assert not seen["config"].thread_points and seen.pop("config").context_scale == CONTEXT_SCALE == 3
+    assert main([*args, "--context-scale", "6"]) == 0
+    assert seen.pop("config").context_scale == 6.0
