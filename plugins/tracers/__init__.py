@@ -10,7 +10,8 @@ Both weigh several candidate ends by how far their way down carries the thread
 (`longest_thread`), and end with the same sub-pixel centreline, cut where the thread stops
 (`refine_centerline`, `thread_extent`, `first_corner`, `junction_corner`, `locate_end`; a thread
 whose response has a ridge along each rim, a dark thread with a specular stripe, is centred
-between them: `twin_spread`, ``twin_ridges``); the ways down are cleared of detours into blobs
+between them: `twin_spread`, ``twin_ridges``, and where both views' are, carried on along its rims
+past the traced ends: `walk_on_rims`, ``twin_rim_walk_px``); the ways down are cleared of detours into blobs
 beside the thread (`cut_detours`). Once both views are
 traced, the plugins check the two traces against each other (`stereo_check`): the other end lies
 on one rectified row in both views, and a view whose end is far off the other's end row is traced
@@ -27,6 +28,7 @@ from ._centerline import (
     ridge_offsets,
     smooth_polyline,
     twin_spread,
+    walk_on_rims,
 )
 from ._common import Trace, TracerParams, valid_region
 from ._corner import branches_around, first_corner, junction_corner, turn_angles
@@ -84,4 +86,5 @@ __all__ = [
     "turn_angles",
     "twin_spread",
     "valid_region",
+    "walk_on_rims",
 ]

@@ -287,6 +287,57 @@ def _along(response: np.ndarray, points: np.ndarray, normals: np.ndarray | None,
     return np.maximum(sample_cubic(response, points - shift), sample_cubic(response, points + shift))
 
 
+def walk_on_rims(
+    centerline: np.ndarray, response: np.ndarray, across_px: float, *, level: float = 0.5, max_px: float = 60.0,
+    reference_px: float = 40.0, max_turn_deg: float = 8.0, step: float = 1.0, back_px: float = 6.0,
+) -> np.ndarray:
+    """A twin-ridged thread's centreline (rims ``across_px`` to either side, `twin_spread`) carried
+    on past its end while both rims go on: from ``back_px`` before the end (a trace's last px may
+    bend off the axis), heading along the 8 px chord there, steps of ``step`` px, each turning by
+    at most ``max_turn_deg`` and shifting across by at most half a px (of the 25 tried, the one
+    whose lesser rim reads highest), while the lesser of the two rims' responses stays at or above
+    ``level`` times its median over the ``reference_px`` before, at most ``max_px`` in all. The
+    arrival time along the two rims differs (one lit more than the other), so the latest pixel,
+    where a trace ends, can lie on the slower rim well before the thread's end; the rims
+    themselves run on to it. Returns the centreline as it was where the walk ends no farther."""
+    points = np.asarray(centerline, dtype=np.float64).reshape(-1, 2)
+    if across_px <= 0 or len(points) < 3 or max_px <= 0:
+        return points.copy()
+    s = _arc_length(points)
+    if s[-1] <= back_px + 8.0:
+        return points.copy()
+    kept = points[: int(np.searchsorted(s, s[-1] - back_px, side="right"))]
+    normals = unit_normals(smooth_polyline(points, 2.0))[: len(kept)]
+    ref = s[: len(kept)] >= s[len(kept) - 1] - reference_px
+    shift = across_px * normals[ref]
+    ridge = float(np.median(np.minimum(sample_cubic(response, kept[ref] - shift), sample_cubic(response, kept[ref] + shift))))
+    if ridge <= 0:
+        return points.copy()
+    chord = kept[-1] - kept[int(np.searchsorted(s, s[len(kept) - 1] - 8.0))]
+    norm = np.hypot(*chord)
+    if norm == 0:
+        return points.copy()
+    heading = chord / norm
+    turns = np.radians(np.repeat(np.linspace(-max_turn_deg, max_turn_deg, 5), 5))
+    sideways = np.tile(np.linspace(-0.5, 0.5, 5), 5)
+    at, added, walked = kept[-1], [], 0.0
+    while walked < max_px + back_px:
+        c, sn = np.cos(turns), np.sin(turns)
+        ways = np.column_stack([c * heading[0] - sn * heading[1], sn * heading[0] + c * heading[1]])
+        across = np.column_stack([-ways[:, 1], ways[:, 0]])
+        ahead = at + step * ways + sideways[:, None] * across
+        reads = np.minimum(sample_cubic(response, ahead - across_px * across), sample_cubic(response, ahead + across_px * across))
+        best = int(np.argmax(reads))
+        if reads[best] < level * ridge:
+            break
+        walked += float(np.hypot(*(ahead[best] - at)))
+        at, heading = ahead[best], ways[best]
+        added.append(at)
+    if walked <= back_px:
+        return points.copy()
+    return np.vstack([kept, *added])
+
+
 def rim_response(line: np.ndarray, response: np.ndarray, across_px: float) -> np.ndarray:
     """Along a polyline with twin ridges ``across_px`` to either side (`twin_spread`), the higher
     of the two responses read there (cubic), not the valley on its axis."""

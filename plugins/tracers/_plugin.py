@@ -13,7 +13,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread
+from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread, walk_on_rims
 from ._common import Trace, TracerParams, output_sampling, reached_window, valid_region
 from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
@@ -189,6 +189,33 @@ def appearance_cut(
     return {view: output_sampling(line, params) for view, line in cut.items()}
 
 
+def rim_walks(
+    prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], params: TracerParams
+) -> dict[str, np.ndarray]:
+    """Both views' centrelines (image pixels) carried on past their ends along the thread's twin
+    rims (`walk_on_rims`, at most ``twin_rim_walk_px``), where both views' threads are
+    twin-ridged (`twin_spread`), a view moved and the two new ends lie within
+    ``appearance_row_px`` rows of each other (the one end seen in both views). Returns the new
+    centrelines by view (empty: keep both)."""
+    if params.twin_rim_walk_px <= 0 or not params.twin_ridges:
+        return {}
+    walked: dict[str, np.ndarray] = {}
+    for view in VIEWS:
+        v = prepared[view]
+        line = np.asarray(centerlines[view], np.float64) - v.offset
+        spread = twin_spread(line, v.response)
+        if spread <= 0:
+            return {}
+        walked[view] = walk_on_rims(line, v.response, spread, level=params.end_level, max_px=params.twin_rim_walk_px)
+        if len(walked[view]) == len(line):
+            walked[view] = line
+    if all(len(walked[v]) == len(centerlines[v]) for v in VIEWS):
+        return {}
+    if abs(walked["left"][-1, 1] + prepared["left"].offset[1] - walked["right"][-1, 1] - prepared["right"].offset[1]) > params.appearance_row_px:
+        return {}
+    return {view: output_sampling(line, params) + prepared[view].offset for view, line in walked.items()}
+
+
 def contrast_ends(
     prepared: dict[str, PreparedView], centerlines: dict[str, np.ndarray], params: TracerParams
 ) -> dict[str, np.ndarray]:
@@ -293,6 +320,14 @@ class TracerPlugin(Tracer):
             outputs = dict(outputs)
             for view, line in shorter.items():
                 ctx.log("uncut_centerline", outputs[view]["centerline"], view=view)
+                outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
+        longer = rim_walks(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, p)
+        if longer:
+            log.info("stage '%s': both views' twin rims go on past the traced ends; carried on by %.1f and %.1f px", ctx.stage,
+                     *(polyline_length(longer[v]) - polyline_length(outputs[v]["centerline"]) for v in VIEWS))
+            outputs = dict(outputs)
+            for view, line in longer.items():
+                ctx.log("unwalked_centerline", outputs[view]["centerline"], view=view)
                 outputs[view] = {**outputs[view], "centerline": line, "end": line[-1].copy()}
         moved = contrast_ends(prepared, {v: outputs[v]["centerline"] for v in VIEWS}, p)
         if moved:

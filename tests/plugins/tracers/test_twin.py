@@ -142,3 +142,70 @@ def test_first_valleys_match_the_walk_down_to_each_valley():
             fast, walked = first_valleys(profile, index, reach), _valleys_by_walking(profile, index, reach)
             assert np.array_equal(fast[-1], walked[-1]) and np.array_equal(fast[1], walked[1])
     assert (twin_partner(profile, climb(profile), STEP) >= 0).sum() > 100  # twins are found, not only -1
+
+
+def _curved_twin(stop_short_px=35.0, lower=0.8, lower_short_px=0.0):
+    """A curved thread of twin ridges (rims 2 px to either side, the lower one ``lower`` as high,
+    ending ``lower_short_px`` before the other) and its centreline traced ``stop_short_px`` short of
+    its end (1 px spacing)."""
+    from suturekit.plugins.tracers._centerline import _arc_length, resample_polyline
+
+    t = np.linspace(0.0, 1.0, 500)
+    curve = dense_polyline(np.column_stack([10 + 130 * t, 40 + 15 * np.sin(2.5 * t)]))
+    normals = np.gradient(curve, axis=0)[:, ::-1] * [-1, 1]
+    normals /= np.hypot(*normals.T)[:, None]
+    s = _arc_length(curve)
+    lower_rim = (curve - 2.0 * normals)[s <= s[-1] - lower_short_px]
+    response = np.maximum(ridge_response((80, 160), curve + 2.0 * normals, 0.8), lower * ridge_response((80, 160), lower_rim, 0.8))
+    short = resample_polyline(curve[s <= s[-1] - stop_short_px], 1.0)
+    return curve, response, short
+
+
+def test_walk_on_rims_carries_a_short_centreline_on_to_the_end_of_its_rims():
+    from suturekit.plugins.tracers._centerline import _arc_length, resample_polyline, walk_on_rims
+
+    curve, response, short = _curved_twin()
+    spread = twin_spread(short, response)
+    assert spread == pytest.approx(2.0, abs=0.3)
+    walked = walk_on_rims(short, response, spread, level=0.5, max_px=60)
+    assert np.hypot(*(walked[-1] - curve[-1])) < 2.5  # the rims' ends, not 35 px short
+    assert distance_to_polyline(walked[len(short) - 10:-3], curve).max() < 0.6  # on the axis between them
+    # at most max_px (after backing off the last 6 px)
+    limited = walk_on_rims(short, response, spread, level=0.5, max_px=10)
+    assert _arc_length(limited)[-1] - _arc_length(short)[-1] == pytest.approx(10.0, abs=1.5)
+    # no rims: unchanged; a centreline traced to the rims' end goes on no farther than their blur
+    assert np.array_equal(walk_on_rims(short, response, 0.0), short)
+    at_end = walk_on_rims(resample_polyline(curve, 1.0), response, spread, level=0.5)
+    assert np.hypot(*(at_end[-1] - curve[-1])) < 1.5
+    # both rims must go on: where one ends 20 px before the other, so does the walk
+    _, one_shorter, _ = _curved_twin(lower_short_px=20.0)
+    s = _arc_length(curve)
+    stops = walk_on_rims(short, one_shorter, spread, level=0.5, max_px=60)[-1]
+    assert np.hypot(*(stops - curve[np.searchsorted(s, s[-1] - 20.0)])) < 2.5
+
+
+
+def test_rim_walks_carries_both_views_on_only_where_both_are_twin_and_end_on_one_row():
+    from suturekit.plugins.tracers import FrontBackParams
+    from suturekit.plugins.tracers._plugin import PreparedView, rim_walks
+
+    curve, response, short = _curved_twin()
+    _, shorter_rims, _ = _curved_twin(lower_short_px=20.0)
+    _, _, short_right = _curved_twin(stop_short_px=28.0)
+    params = FrontBackParams(twin_rim_walk_px=60)
+
+    def views(right_response):
+        # the right view: the same thread 40 px to the left (its window's corner 40 px left too)
+        return {"left": PreparedView(None, response, None, None, None, np.array([100.0, 10.0]), params),
+                "right": PreparedView(None, right_response, None, None, None, np.array([60.0, 10.0]), params)}
+
+    lines = {"left": short + [100.0, 10.0], "right": short_right + [60.0, 10.0]}
+    walked = rim_walks(views(response), lines, params)
+    for view, corner in (("left", [100.0, 10.0]), ("right", [60.0, 10.0])):
+        assert np.hypot(*(walked[view][-1] - corner - curve[-1])) < 2.5
+    # the right view's rims end 20 px sooner: the two new ends lie rows apart, both views are kept
+    assert rim_walks(views(shorter_rims), lines, params) == {}
+    assert rim_walks(views(shorter_rims), lines, FrontBackParams(twin_rim_walk_px=60, appearance_row_px=20))  # rows alone
+    # a view of one ridge, or the rule off: kept
+    assert rim_walks(views(ridge_response((80, 160), curve, 1.2)), lines, params) == {}
+    assert rim_walks(views(response), lines, FrontBackParams()) == {}
