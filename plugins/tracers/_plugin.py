@@ -195,8 +195,9 @@ def rim_walks(
     """Both views' centrelines (image pixels) carried on past their ends along the thread's twin
     rims (`walk_on_rims`, at most ``twin_rim_walk_px``), where both views' threads are
     twin-ridged (`twin_spread`), a view moved and the two new ends lie within
-    ``appearance_row_px`` rows of each other (the one end seen in both views). Returns the new
-    centrelines by view (empty: keep both)."""
+    ``appearance_row_px`` rows of each other (the one end seen in both views); farther apart, the
+    walk that went on past the other's end row is cut back where it crosses it (`cut_at_row`).
+    Returns the new centrelines by view (empty: keep both)."""
     if params.twin_rim_walk_px <= 0 or not params.twin_ridges:
         return {}
     walked: dict[str, np.ndarray] = {}
@@ -211,9 +212,37 @@ def rim_walks(
             walked[view] = line
     if all(len(walked[v]) == len(centerlines[v]) for v in VIEWS):
         return {}
-    if abs(walked["left"][-1, 1] + prepared["left"].offset[1] - walked["right"][-1, 1] - prepared["right"].offset[1]) > params.appearance_row_px:
-        return {}
+    rows = {view: walked[view][:, 1] + prepared[view].offset[1] for view in VIEWS}  # image rows
+    if abs(rows["left"][-1] - rows["right"][-1]) > params.appearance_row_px:
+        # one walk went on past the other's end row (onto a shadow, a puncture): cut back to that
+        # row where its walked stretch crosses it, so both end where the shorter walk found both rims
+        for far, near in (("left", "right"), ("right", "left")):
+            old_arc = polyline_length(np.asarray(centerlines[far], np.float64))
+            cut = cut_at_row(walked[far], rows[near][-1] - prepared[far].offset[1], after_arc=old_arc - 8.0)
+            if cut is not None:
+                walked[far] = cut
+                break
+        else:
+            return {}
+        if abs(walked["left"][-1, 1] + prepared["left"].offset[1] - walked["right"][-1, 1] - prepared["right"].offset[1]) > params.appearance_row_px:
+            return {}
     return {view: output_sampling(line, params) + prepared[view].offset for view, line in walked.items()}
+
+
+def cut_at_row(line: np.ndarray, row: float, *, after_arc: float = 0.0) -> np.ndarray | None:
+    """The polyline (N, 2) up to where it first crosses ``row`` beyond arc length ``after_arc``
+    (its last point interpolated onto the row), or None where it does not cross it there or its
+    last point lies on the near side of it."""
+    line = np.asarray(line, dtype=np.float64)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    side = np.sign(line[:, 1] - row)
+    start = int(np.searchsorted(s, max(after_arc, 0.0)))
+    if start >= len(line) - 1 or side[start] == 0 or side[-1] == side[start]:
+        return None
+    k = start + int(np.argmax(side[start:] != side[start]))  # the first point on (or past) the row
+    y0, y1 = line[k - 1, 1], line[k, 1]
+    t = (row - y0) / (y1 - y0) if y1 != y0 else 1.0
+    return np.vstack([line[:k], line[k - 1] + t * (line[k] - line[k - 1])])
 
 
 def contrast_ends(

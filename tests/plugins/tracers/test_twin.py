@@ -203,9 +203,27 @@ def test_rim_walks_carries_both_views_on_only_where_both_are_twin_and_end_on_one
     walked = rim_walks(views(response), lines, params)
     for view, corner in (("left", [100.0, 10.0]), ("right", [60.0, 10.0])):
         assert np.hypot(*(walked[view][-1] - corner - curve[-1])) < 2.5
-    # the right view's rims end 20 px sooner: the two new ends lie rows apart, both views are kept
-    assert rim_walks(views(shorter_rims), lines, params) == {}
-    assert rim_walks(views(shorter_rims), lines, FrontBackParams(twin_rim_walk_px=60, appearance_row_px=20))  # rows alone
+    # the right view's rims end 20 px sooner: the left walk, past the right's end row, is cut back to it
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(curve, axis=0).T))])
+    rims_end = curve[np.searchsorted(s, s[-1] - 20.0)]
+    cut = rim_walks(views(shorter_rims), lines, params)
+    assert abs(cut["left"][-1, 1] - cut["right"][-1, 1]) < 0.5
+    assert np.hypot(*(cut["right"][-1] - [60.0, 10.0] - rims_end)) < 2.5
+    assert np.hypot(*(cut["left"][-1] - [100.0, 10.0] - rims_end)) < 4.0  # the thread runs at 10° to the rows there
+    # with a looser bar on the rows both walks are kept as they are
+    loose = rim_walks(views(shorter_rims), lines, FrontBackParams(twin_rim_walk_px=60, appearance_row_px=20))
+    assert np.hypot(*(loose["left"][-1] - [100.0, 10.0] - curve[-1])) < 2.5
     # a view of one ridge, or the rule off: kept
     assert rim_walks(views(ridge_response((80, 160), curve, 1.2)), lines, params) == {}
     assert rim_walks(views(response), lines, FrontBackParams()) == {}
+
+
+def test_cut_at_row_cuts_a_line_where_it_first_crosses_a_row_past_an_arc():
+    from suturekit.plugins.tracers._plugin import cut_at_row
+
+    line = np.column_stack([np.arange(0.0, 21.0), np.r_[np.zeros(10), np.arange(1.0, 12.0)]])  # flat, then down 1 row a px
+    cut = cut_at_row(line, 4.5)
+    assert cut[-1].tolist() == [13.5, 4.5] and len(cut) == 15
+    assert cut_at_row(line, 4.5, after_arc=16.0) is None  # already past the row there
+    assert cut_at_row(line, 30.0) is None  # never reached
+    assert cut_at_row(line, -1.0) is None  # on the far side all along
