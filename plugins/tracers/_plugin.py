@@ -201,6 +201,7 @@ def rim_walks(
     if params.twin_rim_walk_px <= 0 or not params.twin_ridges:
         return {}
     walked: dict[str, np.ndarray] = {}
+    moved = False
     for view in VIEWS:
         v = prepared[view]
         line = np.asarray(centerlines[view], np.float64) - v.offset
@@ -208,9 +209,8 @@ def rim_walks(
         if spread <= 0:
             return {}
         walked[view] = walk_on_rims(line, v.response, spread, level=params.end_level, max_px=params.twin_rim_walk_px)
-        if len(walked[view]) == len(line):
-            walked[view] = line
-    if all(len(walked[v]) == len(centerlines[v]) for v in VIEWS):
+        moved = moved or not np.array_equal(walked[view], line)
+    if not moved:
         return {}
     rows = {view: walked[view][:, 1] + prepared[view].offset[1] for view in VIEWS}  # image rows
     if abs(rows["left"][-1] - rows["right"][-1]) > params.appearance_row_px:
