@@ -319,10 +319,10 @@ def walk_on_rims(
         return points.copy()
     heading = chord / norm
     turns = np.radians(np.repeat(np.linspace(-max_turn_deg, max_turn_deg, 5), 5))
+    c, sn = np.cos(turns), np.sin(turns)
     sideways = np.tile(np.linspace(-0.5, 0.5, 5), 5)
     at, added, walked = kept[-1], [], 0.0
     while walked < max_px + back_px:
-        c, sn = np.cos(turns), np.sin(turns)
         ways = np.column_stack([c * heading[0] - sn * heading[1], sn * heading[0] + c * heading[1]])
         across = np.column_stack([-ways[:, 1], ways[:, 0]])
         ahead = at + step * ways + sideways[:, None] * across

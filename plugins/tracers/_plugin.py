@@ -13,7 +13,7 @@ from suturekit.framework.errors import ReconstructionError
 from suturekit.framework.imageops import polarity_at_tip
 from suturekit.framework.plugin import Params, StageContext, Tracer
 
-from ._centerline import cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread, walk_on_rims
+from ._centerline import _arc_length, cut_at_arc, polyline_length, resample_polyline, rim_response, sample_bilinear, twin_spread, walk_on_rims
 from ._common import Trace, TracerParams, output_sampling, reached_window, valid_region
 from ._contrast_end import blend_end
 from ._extent import appearance_run, thread_halfwidth
@@ -212,19 +212,21 @@ def rim_walks(
         moved = moved or not np.array_equal(walked[view], line)
     if not moved:
         return {}
-    rows = {view: walked[view][:, 1] + prepared[view].offset[1] for view in VIEWS}  # image rows
-    if abs(rows["left"][-1] - rows["right"][-1]) > params.appearance_row_px:
+    def end_row(view: str) -> float:  # in image rows
+        return float(walked[view][-1, 1] + prepared[view].offset[1])
+
+    if abs(end_row("left") - end_row("right")) > params.appearance_row_px:
         # one walk went on past the other's end row (onto a shadow, a puncture): cut back to that
         # row where its walked stretch crosses it, so both end where the shorter walk found both rims
         for far, near in (("left", "right"), ("right", "left")):
             old_arc = polyline_length(np.asarray(centerlines[far], np.float64))
-            cut = cut_at_row(walked[far], rows[near][-1] - prepared[far].offset[1], after_arc=old_arc - 8.0)
+            cut = cut_at_row(walked[far], end_row(near) - prepared[far].offset[1], after_arc=old_arc - 8.0)
             if cut is not None:
                 walked[far] = cut
                 break
         else:
             return {}
-        if abs(walked["left"][-1, 1] + prepared["left"].offset[1] - walked["right"][-1, 1] - prepared["right"].offset[1]) > params.appearance_row_px:
+        if abs(end_row("left") - end_row("right")) > params.appearance_row_px:
             return {}
     return {view: output_sampling(line, params) + prepared[view].offset for view, line in walked.items()}
 
@@ -234,7 +236,7 @@ def cut_at_row(line: np.ndarray, row: float, *, after_arc: float = 0.0) -> np.nd
     (its last point interpolated onto the row), or None where it does not cross it there or its
     last point lies on the near side of it."""
     line = np.asarray(line, dtype=np.float64)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    s = _arc_length(line)
     side = np.sign(line[:, 1] - row)
     start = int(np.searchsorted(s, max(after_arc, 0.0)))
     if start >= len(line) - 1 or side[start] == 0 or side[-1] == side[start]:
