@@ -209,7 +209,8 @@ def rim_walks(
         if spread <= 0:
             return {}
         walked[view] = walk_on_rims(line, v.response, spread, level=params.end_level, max_px=params.twin_rim_walk_px)
-        moved = moved or not np.array_equal(walked[view], line)
+        # carried on: longer by a step at least (a walk may end where the trace did, its last px redrawn)
+        moved = moved or polyline_length(walked[view]) > polyline_length(line) + 1.0
     if not moved:
         return {}
     def end_row(view: str) -> float:  # in image rows

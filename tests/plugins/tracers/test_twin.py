@@ -213,6 +213,15 @@ def test_rim_walks_carries_both_views_on_only_where_both_are_twin_and_end_on_one
     # with a looser bar on the rows both walks are kept as they are
     loose = rim_walks(views(shorter_rims), lines, FrontBackParams(twin_rim_walk_px=60, appearance_row_px=20))
     assert np.hypot(*(loose["left"][-1] - [100.0, 10.0] - curve[-1])) < 2.5
+    # both traced to the rims' end and 1 px on: the walk (it backs off 6 px) redraws the last px and
+    # stops where the rims' blur fades, as far as the trace went: no move
+    from suturekit.plugins.tracers._centerline import polyline_length, resample_polyline, walk_on_rims
+
+    heading = (curve[-1] - curve[-4]) / np.hypot(*(curve[-1] - curve[-4]))
+    full = resample_polyline(np.vstack([curve, curve[-1] + heading]), 1.0)
+    redrawn = walk_on_rims(full, response, twin_spread(full, response), level=0.5, max_px=60)
+    assert not np.array_equal(redrawn, full) and abs(polyline_length(redrawn) - polyline_length(full)) < 0.5
+    assert rim_walks(views(response), {"left": full + [100.0, 10.0], "right": full + [60.0, 10.0]}, params) == {}
     # a view of one ridge, or the rule off: kept
     assert rim_walks(views(ridge_response((80, 160), curve, 1.2)), lines, params) == {}
     assert rim_walks(views(response), lines, FrontBackParams()) == {}
