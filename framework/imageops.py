@@ -116,6 +116,56 @@ def highlight_mask(image: np.ndarray, level: float = 0.96, min_area_px: int = 0,
     return mask.astype(bool)
 
 
+def pale_mask(image: np.ndarray, ratio: float = 2.0, saturation: float = 0.45, open_px: int = 5, min_area_px: int = 500,
+              grow_px: int = 2) -> np.ndarray:
+    """HxW bool: the pale patches of the colour ``image`` (HxWxC, C >= 3, BGR): fat on red tissue,
+    glare that did not clip. Found at half resolution (each pixel the mean colour of four): a pixel
+    is pale where its least channel is at least ``ratio`` times the image's median least channel
+    and its saturation (max - min) / max is below ``saturation``; the pale pixels are opened, then
+    closed, by a square of side ``open_px`` (made odd; twice that at full resolution: a pale
+    thread, narrower than that, is no patch; a dark thread crossing a patch does not split it),
+    regions of fewer than ``min_area_px`` pixels (counted at full resolution, 8-connected) left
+    out; the rest, back at full resolution, grown by ``grow_px`` (shrunk where it is negative). A
+    grey image has none."""
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] < 3 or image.size == 0:
+        return np.zeros(image.shape[:2], bool)
+    height, width = image.shape[:2]
+    colour = np.ascontiguousarray(image[..., :3])
+    if colour.dtype not in (np.uint8, np.uint16, np.float32):
+        colour = colour.astype(np.float32)
+    b, g, r = cv2.split(cv2.resize(colour, ((width + 1) // 2, (height + 1) // 2), interpolation=cv2.INTER_AREA))
+    high = cv2.max(cv2.max(b, g), r)
+    low = cv2.min(cv2.min(b, g), r)
+    if low.dtype == np.uint8:  # the median and the saturation test by table, exactly
+        counts = np.cumsum(np.bincount(low.ravel(), minlength=256))
+        floor = float(np.searchsorted(counts, (low.size + 1) // 2))
+        limit = np.ceil(np.float32(saturation) * np.arange(256, dtype=np.float32)).astype(np.uint8)
+        pale = cv2.compare(low, float(np.ceil(ratio * max(floor, 1e-6))), cv2.CMP_GE) & cv2.compare(cv2.subtract(high, low), cv2.LUT(high, limit), cv2.CMP_LT)
+    else:
+        floor = float(np.median(low))
+        high, low = high.astype(np.float32), low.astype(np.float32)
+        pale = (((low >= np.float32(ratio * max(floor, 1e-6))) & (high - low < np.float32(saturation) * high)) * 255).astype(np.uint8)
+    if not pale.any():
+        return np.zeros((height, width), bool)
+    mask = (pale > 0).view(np.uint8)
+    if open_px > 0:
+        side = open_px | 1  # odd: an even square shifts what it opens and closes
+        square = np.ones((side, side), np.uint8)
+        mask = cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, square), cv2.MORPH_CLOSE, square)
+    if min_area_px > 1 and mask.any():
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        keep = stats[:, cv2.CC_STAT_AREA] * 4 >= min_area_px
+        keep[0] = False
+        mask = keep.astype(np.uint8)[labels]
+    mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_NEAREST)
+    if grow_px > 0 and mask.any():
+        mask = cv2.dilate(mask, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
+    elif grow_px < 0 and mask.any():
+        mask = cv2.erode(mask, np.ones((1 - 2 * grow_px, 1 - 2 * grow_px), np.uint8))
+    return mask.astype(bool)
+
+
 # The unit value of each 8-bit level, computed as `to_float` computes it (a float32 product), so
 # a table look-up gives its result bit for bit without the whole image's float32 temporary.
 _UNIT_OF_UINT8 = np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)

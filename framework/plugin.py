@@ -209,6 +209,17 @@ class FilterParams(Params):
         False,
         description="with highlight_bridge: inside the highlights the response is at least a dark line's in luma (a thread that crosses the glare is darker than it, whatever its colour; in the contrast grey its contrast there can vanish)",
     )
+    pale_dark: bool = Field(
+        False,
+        description="inside pale patches (`imageops.pale_mask`: fat, unclipped glare; wide, bright, unsaturated regions of at least pale_min_area_px) the response is at least a dark line's in luma, where the thread at the tip is darker in luma than the patches: a thread that crosses fat is darker than it, and in the contrast grey (read against red tissue) its contrast there can vanish or flip",
+    )
+    pale_ratio: float = Field(2.0, gt=1, description="with pale_dark: a pale pixel's least channel is at least this times the image's median least channel")
+    pale_saturation: float = Field(0.45, gt=0, le=1, description="with pale_dark: a pale pixel's saturation (max - min) / max is below this")
+    pale_open_px: int = Field(5, ge=1, le=30, description="with pale_dark: the pale pixels opened and closed at half resolution by a square of side pale_open_px, made odd (2 pale_open_px px at full resolution: a thread narrower than that is no patch)")
+    pale_min_area_px: int = Field(500, ge=0, description="with pale_dark: only pale patches of at least this many pixels")
+    pale_thread_ratio: float = Field(0.85, gt=0, le=1, description="with pale_dark: only patches whose median luma the thread's at the tip is below this fraction of (a thread nearly as light as the fat shows no dark line there)")
+    pale_flip: float = Field(0.2, description="with pale_dark and a grey of known thread level (grey='contrast'): only patches that read past the thread's level in that grey, away from its background, by at least this fraction of the thread's contrast at the tip (the thread's polarity flipped on them; where the patch reads as background the grey shows the thread already)")
+    pale_inset_px: int = Field(2, ge=0, le=20, description="with pale_dark: the patches shrunk by this much (the dark side of their rim, the red just outside, is no line)")
     thread_grounds: bool = Field(
         False,
         description="with stereo_colour: the ground the thread runs over (a band round the mask's component at each tip, both views pooled, `imageops.ground_beside`) joins the tips' backgrounds where it is another ground and the thread's reading is clear (`imageops.beside_is_another_ground`), and both views are filtered again against all of them (`imageops.both_grounds_gray`): a tip that lies on a patch of another ground (fat, a cavity) than the one the thread runs over",
@@ -295,7 +306,13 @@ class Filter(Plugin):
             seen[view] = (image, tip, valid, box, colours)
         elif view is not None:
             seen.pop(view, None)  # nothing of an earlier pair's
-        return self._filter(image, tip, valid, box, ctx.log if ctx is not None else (lambda name, value: None), colours=colours)
+        plain: dict[str, Any] = {}
+        out = self._filter(image, tip, valid, box, ctx.log if ctx is not None else (lambda name, value: None), colours=colours, plain=plain)
+        if view is not None:
+            # the mask before the pale patches were raised, for the ground beside the thread (`reconcile`)
+            self.__dict__.setdefault("_plain_masks", {})[view] = plain.get("mask", out["mask"])
+            self.__dict__.setdefault("_pale", {})[view] = plain.get("pale")  # the same in a second filtering
+        return out
 
     @property
     def reconciles(self) -> bool:
@@ -326,7 +343,8 @@ class Filter(Plugin):
                 own = grounds or {v: [found[v].background] for v in ("left", "right")}
                 beside = None
                 if tips_read_clearly(found, threads):  # the cheap gates first
-                    beside = ground_beside([(seen[v][4].colour, outputs[v]["mask"], seen[v][1], seen[v][2]) for v in ("left", "right")])
+                    masks = self.__dict__.get("_plain_masks", {})
+                    beside = ground_beside([(seen[v][4].colour, masks.get(v, outputs[v]["mask"]), seen[v][1], seen[v][2]) for v in ("left", "right")])
                 if beside_is_another_ground(found, threads, own, beside):
                     grounds = {v: [*own[v], beside] for v in ("left", "right")}
                     ctx.log("thread_ground", np.asarray(beside, np.float32))
@@ -338,12 +356,15 @@ class Filter(Plugin):
                     continue
                 image, tip, valid, box, colours = seen[view]
                 out[view] = self._filter(image, tip, valid, box, lambda name, value, v=view: ctx.log(name, value, view=v),
-                                         thread=threads[view], colours=colours, grounds=None if grounds is None else grounds[view])
+                                         thread=threads[view], colours=colours, grounds=None if grounds is None else grounds[view],
+                                         plain={"pale": self.__dict__.get("_pale", {}).get(view)})
                 if not np.array_equal(threads[view], found[view].thread):
                     ctx.log("colour_from_other_view", np.asarray(threads[view], np.float32), view=view)
             return out
         finally:
             self._seen = {}
+            self._plain_masks = {}
+            self._pale = {}
 
     def _glare(self, image: np.ndarray, box: Any, min_area: int | None = None) -> np.ndarray:
         """`highlight_mask` of ``image`` (HxW bool), computed in the filter's ``box`` only (with
@@ -365,8 +386,75 @@ class Filter(Plugin):
         glare[y0:y1, x0:x1] = window[y0 - wy0 : y1 - wy0, x0 - wx0 : x1 - wx0]
         return glare
 
+    def _pale_patches(self, image: np.ndarray, valid: np.ndarray | None, box: Any, tip: Any = None) -> np.ndarray:
+        """The pale patches of ``image`` (`imageops.pale_mask` in the filter's ``box``, inside
+        ``valid``), HxW bool, but for the one under the ``tip``: the thread's grey was read
+        against it there."""
+        from .imageops import check_box, component_at, pale_mask
+
+        p = self.params
+        pale = np.zeros(np.shape(image)[:2], bool)
+        if np.ndim(image) != 3:
+            return pale
+        x0, y0, x1, y1 = check_box(box, image.shape) if box is not None else (0, 0, image.shape[1], image.shape[0])
+        pale[y0:y1, x0:x1] = pale_mask(image[y0:y1, x0:x1], ratio=p.pale_ratio, saturation=p.pale_saturation,  # type: ignore[attr-defined]
+                                       open_px=p.pale_open_px, min_area_px=p.pale_min_area_px, grow_px=-p.pale_inset_px)  # type: ignore[attr-defined]
+        if valid is not None:
+            pale &= valid
+        under_tip = component_at(pale, tip, reach=2) if tip is not None and pale.any() else None
+        if under_tip is not None:
+            pixels, x0, y0 = under_tip
+            pale[y0 : y0 + pixels.shape[0], x0 : x0 + pixels.shape[1]] &= ~pixels
+        return pale
+
+    def _pale_dark(self, image: np.ndarray, luma: np.ndarray | None, response: np.ndarray, contrast: Any, pale: np.ndarray,
+                   log: Callable[[str, Any], None], thread: Any = None, *, gray: np.ndarray | None = None, at_tip: str | None = None,
+                   level: float | None = None) -> np.ndarray:
+        """``response`` raised inside the ``pale`` patches (`_pale_patches`) to the dark line's
+        response in luma: in each patch whose median luma is below ``highlight_level`` (glare is
+        the highlight rules' business) and above the thread's (``thread``, BGR in [0, 1]; None:
+        not known) by 1 / ``pale_thread_ratio``, where a thread is clearly darker than the fat.
+        The luma filter runs in each such patch's box only (with the filter's reach)."""
+        import cv2
+
+        from .imageops import to_gray
+
+        p = self.params
+        if not pale.any():
+            return response
+        thread_level = None if thread is None else float(np.asarray(thread, np.float64) @ (0.114, 0.587, 0.299))
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(pale.view(np.uint8), connectivity=8)
+        reach = int(np.ceil(3.0 * max(p.sigmas))) + 2  # type: ignore[attr-defined]
+        height, width = pale.shape
+        raised, shown = response, np.zeros_like(pale)
+        for k in range(1, count):
+            x, y, w, h = (int(v) for v in stats[k, :4])
+            inside = labels[y : y + h, x : x + w] == k
+            x0, y0, x1, y1 = max(x - reach, 0), max(y - reach, 0), min(x + w + reach, width), min(y + h + reach, height)
+            near = to_gray(image[y0:y1, x0:x1]) if luma is None else np.ascontiguousarray(luma[y0:y1, x0:x1])  # the luma round the patch
+            patch_luma = float(np.median(near[y - y0 : y - y0 + h, x - x0 : x - x0 + w][inside]))
+            if patch_luma >= p.highlight_level or (thread_level is not None and thread_level >= p.pale_thread_ratio * patch_luma):  # type: ignore[attr-defined]
+                continue
+            if gray is not None and level is not None and contrast and at_tip in ("bright", "dark"):
+                # in the filter's own grey the patch must read past the thread (its polarity flipped
+                # there), not as its background: else the grey shows the thread on it already
+                beyond = (float(np.median(gray[y : y + h, x : x + w][inside])) - level) * (1.0 if at_tip == "bright" else -1.0)
+                if beyond < p.pale_flip * contrast:  # type: ignore[attr-defined]
+                    continue
+            under, _ = self.enhance_thread(near, "dark", contrast)  # type: ignore[attr-defined]
+            under = under[y - y0 : y - y0 + h, x - x0 : x - x0 + w]
+            if raised is response:
+                raised = response.copy()
+            window = raised[y : y + h, x : x + w]
+            window[inside] = np.maximum(window[inside], under[inside])
+            shown[y : y + h, x : x + w] |= inside
+        if shown.any():
+            log("pale", shown)
+        return raised
+
     def _filter(self, image: np.ndarray, tip: Any, valid: np.ndarray | None, box: Any, log: Callable[[str, Any], None],
-                thread: np.ndarray | None = None, colours: Any = None, grounds: list[np.ndarray] | None = None) -> dict[str, Any]:
+                thread: np.ndarray | None = None, colours: Any = None, grounds: list[np.ndarray] | None = None,
+                plain: dict[str, Any] | None = None) -> dict[str, Any]:
         """The outputs for one view: grey conversion, polarity, response, mask and potential
         (for grey='contrast': ``thread`` the thread's colour instead of the one read at the tip,
         ``colours`` the readings at the tip when already made, `tip_colours`, ``grounds`` the
@@ -417,6 +505,14 @@ class Filter(Plugin):
                     within = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
                     under, _ = self.enhance_thread(to_gray(image) if p.grey == "contrast" else gray, "dark", contrast, within)  # type: ignore[attr-defined]
                     response = np.where(big, np.maximum(response, under), response)
+        if p.pale_dark:  # type: ignore[attr-defined]
+            plain = {} if plain is None else plain
+            plain["mask"] = response > p.threshold  # type: ignore[attr-defined]
+            if plain.get("pale") is None:
+                plain["pale"] = self._pale_patches(image, valid, box, tip)
+            response = self._pale_dark(image, gray if p.grey != "contrast" else None, response, contrast, plain["pale"], log,  # type: ignore[attr-defined]
+                                       colours.thread if p.grey == "contrast" and colours is not None and thread is None else thread,
+                                       gray=gray, at_tip=at_tip, level=level)
         mask = response > p.threshold  # type: ignore[attr-defined]
         pot = potential_image(response, form=p.potential, s=p.s, xi=p.xi, w=p.w, box=box)  # type: ignore[attr-defined]
         return {"response": response, "mask": mask, "scale": scale, "potential": pot, "black_likeness": likeness}

@@ -317,3 +317,24 @@ def test_unit_float_is_nan_to_num_then_clip(dtype):
     assert out.dtype == np.float32 and np.array_equal(out, expected)
     assert out is not x and np.isnan(x).any()  # a copy: the input keeps its NaNs
     assert np.array_equal(to_gray(x[:, :, 0]), expected[:, :, 0])
+
+
+def test_pale_mask_finds_fat_not_a_pale_thread():
+    """A cream patch on red tissue is pale, crossed by a dark thread it stays whole; a grey thread
+    on the red (as pale, but narrow) and a small fleck are not patches; a grey image has none."""
+    import cv2
+    from suturekit.framework.imageops import pale_mask
+
+    image = np.zeros((100, 160, 3), np.uint8)
+    image[:] = (45, 45, 120)
+    image[20:61, 40:81] = (125, 134, 150)  # the fat, 41 x 41
+    image[80:86, 120:126] = (125, 134, 150)  # a fleck, 6 x 6
+    cv2.line(image, (0, 40), (159, 40), (30, 30, 40), 4)  # a black thread across the fat
+    cv2.line(image, (0, 10), (159, 10), (130, 136, 140), 4)  # a grey thread on the red
+    mask = pale_mask(image, min_area_px=500, grow_px=0)
+    assert mask[22:59, 42:79].mean() > 0.98 and mask[36:45, 46:75].all()  # the fat, the thread's crossing included (but for its notches at the rim)
+    assert not mask[:, :36].any() and not mask[:, 85:].any()  # the grey thread and the fleck are no patch
+    assert not mask[70:, :].any()
+    assert not pale_mask(image[..., 1]).any()
+    grown = pale_mask(image, min_area_px=500, grow_px=2)
+    assert grown[18, 60] and not mask[18, 60]

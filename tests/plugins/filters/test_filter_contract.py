@@ -189,3 +189,63 @@ def test_highlight_dark_shows_a_coloured_thread_that_crosses_the_glare(cls):
     assert not glare[:, :26].any() and not glare[:, 55:].any()  # only in and at the glare
     small = cls(cls.Params(**params, highlight_dark=True, highlight_dark_min_area_px=2000)).run({"image": image, "tip": tip}, context())
     np.testing.assert_array_equal(small["response"], plain["response"])  # a highlight of 21 x 64 px is below that
+
+
+def fat_scene() -> tuple[np.ndarray, np.ndarray]:
+    """A grey thread along row 40 on red tissue (BGR), crossing a cream fat patch (columns 40-80,
+    rows 20-60) where it is darker than the fat (as 4242 0012-porcine-dim): its colour direction
+    from the red at its tip points away from the fat's, so in the contrast grey it fades there."""
+    import cv2
+
+    image = np.zeros((80, 121, 3), np.uint8)
+    image[:] = (45, 45, 120)
+    image[20:61, 40:81] = (125, 134, 150)
+    cv2.line(image, (0, 40), (120, 40), (100, 104, 108), 4)
+    return image, np.array([4.0, 40.0])
+
+
+@pytest.mark.parametrize("cls", [Frangi])
+def test_pale_dark_shows_a_thread_that_crosses_fat(cls):
+    image, tip = fat_scene()
+    params = dict(polarity="auto", grey="contrast")
+    plain = cls(cls.Params(**params)).run({"image": image, "tip": tip}, context())
+    pale = cls(cls.Params(**params, pale_dark=True, pale_min_area_px=500)).run({"image": image, "tip": tip}, context())
+    assert plain["response"][40, 50:71].max() < 0.2  # lost on the fat
+    assert pale["response"][40, 50:71].min() > 0.3  # the dark line there (0.42; its contrast in luma is a third of its contrast on the red)
+    assert plain["response"][40, 5:30].min() > 0.5  # the red stretch was seen either way
+    changed = pale["response"] != plain["response"]
+    assert not changed[:, :36].any() and not changed[:, 85:].any()  # only in and at the patch
+    assert pale["response"][30, 50:71].max() < 0.2  # the fat itself is no line
+    small = cls(cls.Params(**params, pale_dark=True, pale_min_area_px=3000)).run({"image": image, "tip": tip}, context())
+    np.testing.assert_array_equal(small["response"], plain["response"])  # a patch of 41 x 41 px is below that
+
+
+@pytest.mark.parametrize("cls", [Frangi])
+def test_pale_dark_leaves_a_thread_as_light_as_the_fat(cls):
+    """A cream thread is no darker than the fat: nothing is raised there."""
+    import cv2
+
+    image, tip = fat_scene()
+    cv2.line(image, (0, 40), (120, 40), (170, 180, 196), 4)
+    params = dict(polarity="auto", grey="contrast")
+    plain = cls(cls.Params(**params)).run({"image": image, "tip": tip}, context())
+    pale = cls(cls.Params(**params, pale_dark=True)).run({"image": image, "tip": tip}, context())
+    np.testing.assert_array_equal(pale["response"], plain["response"])
+
+
+@pytest.mark.parametrize("cls", [Frangi])
+def test_pale_dark_leaves_glare_and_the_patch_under_the_tip(cls):
+    """A clipped white patch is glare (the highlight rules' business), not fat: left alone; and so
+    is the fat patch the tip lies on (the thread's grey was read against it)."""
+    image, tip = fat_scene()
+    params = dict(polarity="auto", grey="contrast")
+    glare = image.copy()
+    glare[20:61, 40:81] = 252
+    glare[38:43, 40:81] = (100, 104, 108)  # the thread across it
+    plain = cls(cls.Params(**params)).run({"image": glare, "tip": tip}, context())
+    pale = cls(cls.Params(**params, pale_dark=True)).run({"image": glare, "tip": tip}, context())
+    np.testing.assert_array_equal(pale["response"], plain["response"])
+    on_fat = np.array([60.0, 40.0])  # the tip on the patch
+    plain = cls(cls.Params(**params)).run({"image": image, "tip": on_fat}, context())
+    pale = cls(cls.Params(**params, pale_dark=True)).run({"image": image, "tip": on_fat}, context())
+    np.testing.assert_array_equal(pale["response"], plain["response"])
