@@ -154,7 +154,8 @@ def pale_mask(image: np.ndarray, ratio: float = 2.0, saturation: float = 0.45, o
         square = np.ones((side, side), np.uint8)
         mask = cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, square), cv2.MORPH_CLOSE, square)
     if min_area_px > 1 and mask.any():
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        ltype = cv2.CV_16U if int(np.count_nonzero(mask)) < 65535 else cv2.CV_32S  # 16-bit labels where they cannot overflow
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=ltype)
         keep = stats[:, cv2.CC_STAT_AREA] * 4 >= min_area_px
         keep[0] = False
         mask = keep.astype(np.uint8)[labels]

@@ -423,7 +423,9 @@ class Filter(Plugin):
         if not pale.any():
             return response
         thread_level = None if thread is None else float(np.asarray(thread, np.float64) @ (0.114, 0.587, 0.299))
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(pale.view(np.uint8), connectivity=8)
+        # 16-bit labels where they cannot overflow (half the time of 32-bit ones at 1080p)
+        ltype = cv2.CV_16U if int(np.count_nonzero(pale)) < 65535 else cv2.CV_32S
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(pale.view(np.uint8), connectivity=8, ltype=ltype)
         reach = int(np.ceil(3.0 * max(p.sigmas))) + 2  # type: ignore[attr-defined]
         height, width = pale.shape
         raised, shown = response, np.zeros_like(pale)
