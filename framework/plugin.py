@@ -211,14 +211,14 @@ class FilterParams(Params):
     )
     pale_dark: bool = Field(
         False,
-        description="inside pale patches (`imageops.pale_mask`: fat, unclipped glare; wide, bright, unsaturated regions of at least pale_min_area_px) the response is at least a dark line's in luma, where the thread at the tip is darker in luma than the patches: a thread that crosses fat is darker than it, and in the contrast grey (read against red tissue) its contrast there can vanish or flip",
+        description="inside pale patches (`imageops.pale_mask`: fat that did not clip; wide, bright, unsaturated regions of at least pale_min_area_px) the response is at least a dark line's in luma, in each patch that is not glare, is clearly lighter than the thread at the tip (pale_thread_ratio), reads past the thread in the filter's grey (pale_flip) and does not lie under the tip: a thread that crosses fat is darker than it, and in the contrast grey (read against red tissue) its polarity flips there",
     )
     pale_ratio: float = Field(2.0, gt=1, description="with pale_dark: a pale pixel's least channel is at least this times the image's median least channel")
     pale_saturation: float = Field(0.45, gt=0, le=1, description="with pale_dark: a pale pixel's saturation (max - min) / max is below this")
     pale_open_px: int = Field(5, ge=1, le=30, description="with pale_dark: the pale pixels opened and closed at half resolution by a square of side pale_open_px, made odd (2 pale_open_px px at full resolution: a thread narrower than that is no patch)")
     pale_min_area_px: int = Field(500, ge=0, description="with pale_dark: only pale patches of at least this many pixels")
     pale_thread_ratio: float = Field(0.85, gt=0, le=1, description="with pale_dark: only patches whose median luma the thread's at the tip is below this fraction of (a thread nearly as light as the fat shows no dark line there)")
-    pale_flip: float = Field(0.2, description="with pale_dark and a grey of known thread level (grey='contrast'): only patches that read past the thread's level in that grey, away from its background, by at least this fraction of the thread's contrast at the tip (the thread's polarity flipped on them; where the patch reads as background the grey shows the thread already)")
+    pale_flip: float = Field(0.2, ge=0, description="with pale_dark and a grey of known thread level (grey='contrast'): only patches that read past the thread's level in that grey, away from its background, by at least this fraction of the thread's contrast at the tip (the thread's polarity flipped on them; where the patch reads as background the grey shows the thread already)")
     pale_inset_px: int = Field(2, ge=0, le=20, description="with pale_dark: the patches shrunk by this much (the dark side of their rim, the red just outside, is no line)")
     thread_grounds: bool = Field(
         False,
@@ -413,7 +413,9 @@ class Filter(Plugin):
         """``response`` raised inside the ``pale`` patches (`_pale_patches`) to the dark line's
         response in luma: in each patch whose median luma is below ``highlight_level`` (glare is
         the highlight rules' business) and above the thread's (``thread``, BGR in [0, 1]; None:
-        not known) by 1 / ``pale_thread_ratio``, where a thread is clearly darker than the fat.
+        not known) by 1 / ``pale_thread_ratio``, where a thread is clearly darker than the fat,
+        and which in the filter's grey (``gray``, the thread's ``level`` and polarity ``at_tip``
+        there, ``contrast`` at the tip) reads past the thread by ``pale_flip`` of its contrast.
         The luma filter runs in each such patch's box only (with the filter's reach)."""
         import cv2
 
@@ -462,7 +464,9 @@ class Filter(Plugin):
         ``colours`` the readings at the tip when already made, `tip_colours`, ``grounds`` the
         backgrounds to show it against instead of this tip's, `both_grounds_gray`), and how much
         a black spot looks like the thread in that grey (`black_likeness`, against the least
-        favourable ground)."""
+        favourable ground). With ``pale_dark``, ``plain`` (a dict, when given) receives the mask
+        before the pale patches were raised ("mask") and the patches ("pale"; given, they are
+        used as they are: a second filtering of the same view)."""
         from .imageops import TipColours, auto_polarity, black_likeness, contrast_gray, local_polarity, tip_colours, tip_contrast, to_gray
         from .potential import potential_image
 
