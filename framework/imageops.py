@@ -106,14 +106,28 @@ def highlight_mask(image: np.ndarray, level: float = 0.96, min_area_px: int = 0,
     else:
         clipped = image >= level * full
         mask = (clipped.all(axis=2) if clipped.ndim == 3 else clipped).astype(np.uint8)
-    if min_area_px > 1 and mask.any():
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        keep = stats[:, cv2.CC_STAT_AREA] >= min_area_px
-        keep[0] = False
-        mask = keep[labels].astype(np.uint8)
+    return _grown(_large_regions(mask, min_area_px), grow_px).astype(bool)
+
+
+def _large_regions(mask: np.ndarray, min_area_px: float, area_scale: int = 1) -> np.ndarray:
+    """``mask`` (HxW uint8 0/1) without its 8-connected regions of fewer than ``min_area_px``
+    pixels, each region's pixels counted ``area_scale`` times (a half-resolution mask: 4)."""
+    if min_area_px <= 1 or not mask.any():
+        return mask
+    ltype = cv2.CV_16U if int(np.count_nonzero(mask)) < 65535 else cv2.CV_32S  # 16-bit labels where they cannot overflow
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=ltype)
+    keep = stats[:, cv2.CC_STAT_AREA] * area_scale >= min_area_px
+    keep[0] = False
+    return keep.astype(np.uint8)[labels]
+
+
+def _grown(mask: np.ndarray, grow_px: int) -> np.ndarray:
+    """``mask`` (HxW uint8) dilated by a square of ``grow_px`` to each side, eroded where it is negative."""
     if grow_px > 0 and mask.any():
-        mask = cv2.dilate(mask, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
-    return mask.astype(bool)
+        return cv2.dilate(mask, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
+    if grow_px < 0 and mask.any():
+        return cv2.erode(mask, np.ones((1 - 2 * grow_px, 1 - 2 * grow_px), np.uint8))
+    return mask
 
 
 def pale_mask(image: np.ndarray, ratio: float = 2.0, saturation: float = 0.45, open_px: int = 5, min_area_px: int = 500,
@@ -153,18 +167,8 @@ def pale_mask(image: np.ndarray, ratio: float = 2.0, saturation: float = 0.45, o
         side = open_px | 1  # odd: an even square shifts what it opens and closes
         square = np.ones((side, side), np.uint8)
         mask = cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, square), cv2.MORPH_CLOSE, square)
-    if min_area_px > 1 and mask.any():
-        ltype = cv2.CV_16U if int(np.count_nonzero(mask)) < 65535 else cv2.CV_32S  # 16-bit labels where they cannot overflow
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=ltype)
-        keep = stats[:, cv2.CC_STAT_AREA] * 4 >= min_area_px
-        keep[0] = False
-        mask = keep.astype(np.uint8)[labels]
-    mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_NEAREST)
-    if grow_px > 0 and mask.any():
-        mask = cv2.dilate(mask, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
-    elif grow_px < 0 and mask.any():
-        mask = cv2.erode(mask, np.ones((1 - 2 * grow_px, 1 - 2 * grow_px), np.uint8))
-    return mask.astype(bool)
+    mask = cv2.resize(_large_regions(mask, min_area_px, area_scale=4), (width, height), interpolation=cv2.INTER_NEAREST)
+    return _grown(mask, grow_px).astype(bool)
 
 
 # The unit value of each 8-bit level, computed as `to_float` computes it (a float32 product), so
